@@ -1,0 +1,3 @@
+# Every joint found, ordered by sequence number.
+std_msgs/Header header
+JointLocation[] joints
