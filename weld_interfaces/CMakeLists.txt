@@ -1,0 +1,60 @@
+cmake_minimum_required(VERSION 3.16)
+project(weld_interfaces)
+
+# Builds the same way on a full ROS 2 Jazzy install (colcon) and from the
+# pip ROS wheels into a virtual environment prefix (../tools/build_interfaces.sh):
+# see docs/SETUP.md.
+
+find_package(ament_cmake REQUIRED)
+find_package(rosidl_default_generators REQUIRED)
+find_package(std_msgs REQUIRED)
+find_package(geometry_msgs REQUIRED)
+find_package(nav_msgs REQUIRED)
+find_package(builtin_interfaces REQUIRED)
+find_package(action_msgs REQUIRED)
+
+# The pip ROS wheels export *_rosidl_generator_py targets whose
+# INTERFACE_INCLUDE_DIRECTORIES name the wheels' own build interpreter
+# (/opt/python/cp311-cp311/...). Replace the entries that do not exist here
+# with this interpreter's Python and NumPy include directories. On a full ROS
+# install every entry exists and this changes nothing.
+include("${CMAKE_CURRENT_SOURCE_DIR}/cmake/fix_pip_wheel_python_targets.cmake")
+
+set(msg_files
+  "msg/FeatureStatistic.msg"
+  "msg/GrooveFeatures.msg"
+  "msg/GrooveProfile.msg"
+  "msg/JobStatus.msg"
+  "msg/JointLocation.msg"
+  "msg/JointLocationArray.msg"
+  "msg/PoseCorrection.msg"
+  "msg/RobotState.msg"
+  "msg/WeldPass.msg"
+  "msg/WeldSchedule.msg"
+  "msg/WelderState.msg"
+)
+set(srv_files
+  "srv/Compensate.srv"
+  "srv/Localize.srv"
+  "srv/PlanSchedule.srv"
+  "srv/SetArc.srv"
+)
+set(action_files
+  "action/ExecutePass.action"
+  "action/MoveLinear.action"
+  "action/RunJob.action"
+  "action/ScanSeam.action"
+  "action/TouchSense.action"
+)
+
+rosidl_generate_interfaces(${PROJECT_NAME}
+  ${msg_files}
+  ${srv_files}
+  ${action_files}
+  DEPENDENCIES std_msgs geometry_msgs nav_msgs builtin_interfaces action_msgs
+)
+
+weld_fix_pip_wheel_python_targets()
+
+ament_export_dependencies(rosidl_default_runtime)
+ament_package()
