@@ -27,6 +27,7 @@ set(msg_files
   "msg/JobStatus.msg"
   "msg/JointLocation.msg"
   "msg/JointLocationArray.msg"
+  "msg/JointResult.msg"
   "msg/PoseCorrection.msg"
   "msg/RobotState.msg"
   "msg/WeldPass.msg"
