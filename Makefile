@@ -1,0 +1,56 @@
+# The README's two commands:
+#   make demo   set up (venv, pinned deps, weld_interfaces, the package), run the demo
+#   make test   the same set-up, then the tests
+# The set-up is incremental: stamp files in .venv/.weld-stamps/ are redone only
+# when requirements.txt, the interface files or the packaging files change,
+# so a second run takes seconds. See docs/SETUP.md.
+
+SHELL       := /bin/bash
+PYTHON      ?= python3
+VENV        := .venv
+PY          := $(VENV)/bin/python
+STAMPS      := $(VENV)/.weld-stamps
+PYTEST_ARGS ?=
+
+INTERFACE_SOURCES := $(sort $(wildcard weld_interfaces/msg/*.msg weld_interfaces/srv/*.srv \
+                       weld_interfaces/action/*.action weld_interfaces/cmake/*.cmake)) \
+                     weld_interfaces/CMakeLists.txt weld_interfaces/package.xml \
+                     tools/build_interfaces.sh
+PACKAGE_SOURCES   := setup.py setup.cfg package.xml pyproject.toml resource/weld_automation
+
+.PHONY: demo test setup interfaces requirements clean
+
+demo: setup
+	$(VENV)/bin/weld demo
+
+test: setup
+	$(PY) -m pytest $(PYTEST_ARGS)
+
+setup: $(STAMPS)/requirements $(STAMPS)/interfaces $(STAMPS)/package
+
+interfaces: $(STAMPS)/interfaces
+
+$(PY):
+	$(PYTHON) -m venv $(VENV)
+
+$(STAMPS)/requirements: requirements.txt | $(PY)
+	$(PY) -m pip install --no-input -r requirements.txt
+	@mkdir -p $(STAMPS) && touch $@
+
+$(STAMPS)/interfaces: $(STAMPS)/requirements $(INTERFACE_SOURCES)
+	tools/build_interfaces.sh $(VENV)
+	@touch $@
+
+# compat mode: the editable install puts the repository root on sys.path,
+# so weld_* packages added later import without reinstalling.
+$(STAMPS)/package: $(STAMPS)/requirements $(PACKAGE_SOURCES)
+	$(PY) -m pip install --no-input --no-deps --no-build-isolation \
+	    --config-settings editable_mode=compat -e .
+	@touch $@
+
+# Regenerate the pins from the working venv (after installing something new).
+requirements: | $(PY)
+	$(PY) tools/freeze_requirements.py > requirements.txt
+
+clean:
+	rm -rf $(STAMPS) $(VENV)/build build install log
