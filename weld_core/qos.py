@@ -7,6 +7,8 @@
   so none is dropped.
 * :data:`STATE_QOS`: high-rate state (TCP pose, robot state, job status):
   reliable, keep last 10.
+* :data:`RECORD_QOS`: a latched history (one record per joint of a job):
+  reliable, transient local, keep last 100.
 """
 
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
@@ -33,4 +35,11 @@ STATE_QOS = QoSProfile(
     depth=10,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
+)
+
+RECORD_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=100,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
