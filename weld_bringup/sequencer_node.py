@@ -1,0 +1,557 @@
+"""The sequencer: the welding job's state machine over the other nodes' services and actions.
+
+Per joint, in QR sequence order: localise (once, from the capture pose), move to
+the initial torch pose, touch-sense the groove, inspect the joint with the
+profiler along the marker's axis and compensate its angles, scan the corrected
+seam, plan, then for every pass approach, arc on, weld with weave, arc off and
+retract, re-scanning and re-planning where the schedule says.
+
+Every failure ends in a safe state: arc off, the robot stopped on a ramp (its
+move cancelled) and retracted where that is still possible. A joint that fails
+before welding is recorded and the job goes on with the next one (parameter
+``continue_on_joint_fault``); a lost RSI link or a node that stops answering
+ends the job.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+from action_msgs.msg import GoalStatus
+from geometry_msgs.msg import Vector3
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rclpy.action import ActionClient, ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.node import Node
+from std_srvs.srv import Trigger
+
+from weld_bringup.job import (JobError, JobSettings, JobState, above, along_wire, job_progress,
+                              translate_in_frame)
+from weld_core.conversions import msg_to_point, msg_to_pose, pose_to_msg, pose_to_stamped
+from weld_core.frames import Pose
+from weld_core.node_runner import run_node
+from weld_core.qos import RECORD_QOS, STATE_QOS
+from weld_interfaces.action import MoveLinear, RunJob, ScanSeam, TouchSense
+from weld_interfaces.msg import JobStatus, JointResult, RobotState
+from weld_interfaces.srv import Compensate, Localize, PlanSchedule, SetArc
+from weld_localization.torch_pose import TorchPoseParameters, approach_poses
+
+MM = 1e-3  # metres per millimetre
+
+
+class JobAborted(Exception):
+    """The job was cancelled or stopped by the operator."""
+
+
+def _float_range(low: float, high: float) -> list[FloatingPointRange]:
+    return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
+
+
+class Sequencer(Node):
+    """Runs welding jobs: action ``run_job``, status ``/job/status``, service ``stop``."""
+
+    _FLOAT_PARAMETERS = {
+        # name: (default, low, high, description)
+        'move_speed_mm_s': (50.0, 1.0, 250.0, 'Speed of free moves, mm/s.'),
+        'move_acceleration_mm_s2': (200.0, 10.0, 2000.0, 'Acceleration of every move, mm/s^2.'),
+        'clearance_mm': (40.0, 5.0, 200.0, 'Height above the joint for free moves, mm.'),
+        'retract_mm': (30.0, 5.0, 100.0, 'Retract along the wire after a pass, mm.'),
+        'inspection_speed_mm_s': (20.0, 1.0, 100.0, 'Speed of the inspection scan, mm/s.'),
+        'scan_speed_mm_s': (5.0, 0.5, 50.0, 'Speed of the measuring scan (paper: 5), mm/s.'),
+        'profile_spacing_mm': (1.0, 0.1, 10.0, 'Profile spacing of the scans (paper: 1), mm.'),
+        'overscan_mm': (15.0, 0.0, 100.0, 'Scan beyond each end of the joint, mm.'),
+        'inspection_back_mm': (40.0, 0.0, 300.0,
+                               'Inspection starts this far behind the touch point along -Y of '
+                               '{W}, mm.'),
+        'max_joint_length_mm': (520.0, 50.0, 2000.0, 'Length searched for the joint end, mm.'),
+        'weave_frequency_hz': (1.0, 0.1, 10.0, 'Weave frequency of weaving passes, Hz.'),
+        'touch_standoff_mm': (15.0, 2.0, 60.0,
+                              'Wire-tip height above the marker origin where touch sensing '
+                              'starts, mm.'),
+        'service_timeout_s': (20.0, 1.0, 600.0,
+                              'Wall time a service or action server may take to answer, s.'),
+    }
+
+    def __init__(self) -> None:
+        super().__init__('sequencer')
+        for name, (default, low, high, text) in self._FLOAT_PARAMETERS.items():
+            self.declare_parameter(name, default, ParameterDescriptor(
+                description=text, floating_point_range=_float_range(low, high)))
+        self.declare_parameter('capture_pose', [330.0, 150.0, 260.0, 0.0, 90.0, 0.0],
+                               ParameterDescriptor(
+                                   description='TCP pose from which the camera sees every '
+                                               'joint: X, Y, Z (mm), A, B, C (deg) in base.'))
+        self.declare_parameter('procedure_file', '', ParameterDescriptor(
+            description='WPS YAML for the planner (empty: the planner default).'))
+        self.declare_parameter('continue_on_joint_fault', True, ParameterDescriptor(
+            description='Go on with the next joint when one fails before welding.'))
+        self.declare_parameter('max_joints', 20, ParameterDescriptor(
+            description='Most joints one job welds.',
+            integer_range=[IntegerRange(from_value=1, to_value=100, step=1)]))
+        self.add_on_set_parameters_callback(self._check_parameters)
+
+        self._group = ReentrantCallbackGroup()
+        self._status_publisher = self.create_publisher(JobStatus, '/job/status', STATE_QOS)
+        self._result_publisher = self.create_publisher(JointResult, '/job/joint_results',
+                                                       RECORD_QOS)
+        self._localize = self.create_client(Localize, '/localization/localize',
+                                            callback_group=self._group)
+        self._compensate = self.create_client(Compensate, '/angle_compensation/compensate',
+                                              callback_group=self._group)
+        self._plan = self.create_client(PlanSchedule, '/planner/plan', callback_group=self._group)
+        self._set_arc = self.create_client(SetArc, '/welder/set_arc', callback_group=self._group)
+        self._rsi_stop = self.create_client(Trigger, '/rsi/stop', callback_group=self._group)
+        self._move = ActionClient(self, MoveLinear, '/rsi/move_linear', callback_group=self._group)
+        self._touch = ActionClient(self, TouchSense, '/touch_sensing/touch_sense',
+                                   callback_group=self._group)
+        self._scan = ActionClient(self, ScanSeam, '/laser/scan_seam', callback_group=self._group)
+        self.create_subscription(RobotState, '/rsi/state', self._on_robot_state, STATE_QOS,
+                                 callback_group=self._group)
+        self._server = ActionServer(self, RunJob, '/sequencer/run_job', self._execute,
+                                    goal_callback=self._on_goal, cancel_callback=self._on_cancel,
+                                    callback_group=self._group)
+        self.create_service(Trigger, '/sequencer/stop', self._on_stop, callback_group=self._group)
+
+        self._busy = threading.Lock()
+        self._abort = threading.Event()
+        self._abort_reason = ''
+        self._active_goal = None
+        self._arc_on = False
+        self._robot_connected = None
+        self._status = JobStatus(state=JobState.IDLE.value)
+        self._errors: list[str] = []
+        self.create_timer(0.5, self._publish_status, callback_group=self._group)
+        self.get_logger().info('sequencer ready: action /sequencer/run_job')
+
+    # --- parameters ------------------------------------------------------------------
+
+    def _check_parameters(self, parameters) -> SetParametersResult:
+        for parameter in parameters:
+            if parameter.name == 'capture_pose':
+                values = list(parameter.value)
+                if len(values) != 6 or not all(math.isfinite(v) for v in values):
+                    return SetParametersResult(
+                        successful=False,
+                        reason='capture_pose needs 6 finite values: X Y Z (mm) A B C (deg)')
+                if abs(values[4]) >= 90.0:
+                    return SetParametersResult(successful=False,
+                                               reason='capture_pose B must be within (-90, 90)')
+            if parameter.name == 'procedure_file' and not isinstance(parameter.value, str):
+                return SetParametersResult(successful=False, reason='procedure_file is a path')
+        if self._busy.locked():
+            return SetParametersResult(successful=False,
+                                       reason='a job is running: parameters are fixed until '
+                                              'it ends')
+        return SetParametersResult(successful=True)
+
+    def _settings(self) -> JobSettings:
+        p = {name: self.get_parameter(name).value for name in self._FLOAT_PARAMETERS}
+        return JobSettings(
+            move_speed_mm_s=p['move_speed_mm_s'],
+            move_acceleration_mm_s2=p['move_acceleration_mm_s2'],
+            clearance_mm=p['clearance_mm'], retract_mm=p['retract_mm'],
+            inspection_speed_mm_s=p['inspection_speed_mm_s'],
+            scan_speed_mm_s=p['scan_speed_mm_s'], profile_spacing_mm=p['profile_spacing_mm'],
+            overscan_mm=p['overscan_mm'], max_joint_length_mm=p['max_joint_length_mm'],
+            weave_frequency_hz=p['weave_frequency_hz'])
+
+    # --- status ----------------------------------------------------------------------
+
+    def _on_robot_state(self, msg: RobotState) -> None:
+        self._robot_connected = msg.connected and msg.rsi_active
+
+    def _set_status(self, state: JobState | None = None, message: str | None = None,
+                    **fields) -> None:
+        if state is not None:
+            self._status.state = state.value
+        if message is not None:
+            self._status.message = message
+        for key, value in fields.items():
+            setattr(self._status, key, value)
+        self._publish_status()
+        if self._goal_handle is not None:
+            feedback = RunJob.Feedback(status=self._status)
+            self._goal_handle.publish_feedback(feedback)
+
+    _goal_handle = None
+
+    def _publish_status(self) -> None:
+        self._status.header.stamp = self.get_clock().now().to_msg()
+        self._status.errors = list(self._errors)
+        self._status_publisher.publish(self._status)
+
+    # --- action server -----------------------------------------------------------------
+
+    def _on_goal(self, _goal) -> GoalResponse:
+        if self._busy.locked():
+            self.get_logger().warn('run_job rejected: a job is already running')
+            return GoalResponse.REJECT
+        return GoalResponse.ACCEPT
+
+    def _on_cancel(self, _goal_handle) -> CancelResponse:
+        self._request_abort('job cancelled')
+        return CancelResponse.ACCEPT
+
+    def _on_stop(self, _request, response):
+        running = self._busy.locked()
+        self._request_abort('stop requested')
+        if not running:
+            # No job: still make the cell safe (arc off, robot halted).
+            threading.Thread(target=self._make_safe, args=(False,), daemon=True).start()
+        response.success = True
+        response.message = 'stopping the job' if running else 'no job running; cell made safe'
+        return response
+
+    def _request_abort(self, reason: str) -> None:
+        self._abort_reason = reason
+        self._abort.set()
+        handle = self._active_goal
+        if handle is not None:
+            handle.cancel_goal_async()  # the bridge ramps the motion down
+
+    def _execute(self, goal_handle):
+        with self._busy:
+            self._goal_handle = goal_handle
+            self._abort.clear()
+            self._errors = []
+            result = RunJob.Result()
+            try:
+                result = self._run_job(goal_handle.request)
+                self._set_status(JobState.DONE if result.success else JobState.FAULT,
+                                 result.message, progress=1.0 if result.success else
+                                 self._status.progress)
+                goal_handle.succeed()
+            except JobAborted as aborted:
+                self._make_safe(retract=True)
+                result.success = False
+                result.message = f'aborted: {aborted}'
+                self._set_status(JobState.ABORTED, result.message)
+                if goal_handle.is_cancel_requested:
+                    goal_handle.canceled()
+                else:
+                    goal_handle.abort()
+            except JobError as error:
+                self._make_safe(retract=not error.joint_fatal)
+                result.success = False
+                result.message = str(error)
+                self._errors.append(str(error))
+                self._set_status(JobState.FAULT, str(error))
+                goal_handle.abort()
+            finally:
+                result.joints_completed = self._joints_completed
+                result.passes_completed = self._passes_completed
+                self._goal_handle = None
+            self.get_logger().info(f'job ended: {result.message}')
+            return result
+
+    # --- the job -----------------------------------------------------------------------
+
+    _joints_completed = 0
+    _passes_completed = 0
+
+    def _run_job(self, request: RunJob.Goal) -> RunJob.Result:
+        settings = self._settings()
+        self._joints_completed = 0
+        self._passes_completed = 0
+        capture = Pose.from_kuka(*self.get_parameter('capture_pose').value)
+        self._set_status(JobState.LOCALIZING, 'moving to the capture pose', joint_sequence=0,
+                         pass_index=0, pass_count=0, progress=0.0)
+        self._move_to(capture, settings)
+        response = self._call(self._localize, Localize.Request(timeout=5.0), 'localize',
+                              JobState.LOCALIZING)
+        if not response.success:
+            raise JobError(JobState.LOCALIZING, f'localisation failed: {response.message}')
+        joints = [j for j in response.joints if j.sequence_number >= request.first_joint]
+        joints = joints[:self.get_parameter('max_joints').value]
+        if not joints:
+            raise JobError(JobState.LOCALIZING,
+                           f'no joint in view with sequence number >= {request.first_joint}')
+        sequence = ', '.join(str(j.sequence_number) for j in joints)
+        self.get_logger().info(f'{len(joints)} joint(s) in view, welding in order {sequence}')
+        self._set_status(joint_count=len(joints))
+        failures = []
+        for index, joint in enumerate(joints):
+            record = JointResult(joint_sequence=joint.sequence_number, marker_pose=joint.pose)
+            record.header.frame_id = 'base'
+            try:
+                self._weld_joint(index, len(joints), joint, request.procedure_file, settings,
+                                 record)
+                record.success = True
+                record.message = 'welded'
+                self._joints_completed += 1
+            except JobError as error:
+                record.success = False
+                record.message = str(error)
+                self._errors.append(f'joint {joint.sequence_number}: {error}')
+                self.get_logger().error(f'joint {joint.sequence_number} failed: {error}')
+                failures.append(joint.sequence_number)
+                self._make_safe(retract=not error.joint_fatal)
+                if error.joint_fatal or not self.get_parameter('continue_on_joint_fault').value:
+                    self._publish_record(record)
+                    raise
+            self._publish_record(record)
+        result = RunJob.Result()
+        result.success = not failures
+        result.message = (f'{self._joints_completed} joint(s) welded, '
+                          f'{self._passes_completed} pass(es)')
+        if failures:
+            result.message += f'; failed: joint(s) {", ".join(map(str, failures))}'
+        return result
+
+    def _publish_record(self, record: JointResult) -> None:
+        record.header.stamp = self.get_clock().now().to_msg()
+        self._result_publisher.publish(record)
+
+    def _weld_joint(self, index: int, count: int, joint, procedure_file: str,
+                    settings: JobSettings, record: JointResult) -> None:
+        sequence = joint.sequence_number
+        marker = msg_to_pose(joint.pose)
+        self._set_status(JobState.TOUCH_SENSING, f'joint {sequence}: initial torch pose',
+                         joint_sequence=sequence, pass_index=0, pass_count=0,
+                         progress=job_progress(index, count, 0, 0))
+        torch = TorchPoseParameters(standoff_mm=self.get_parameter('touch_standoff_mm').value,
+                                    clearance_mm=settings.clearance_mm)
+        clearance_pose, start_pose = approach_poses(marker, torch)
+        self._move_to(clearance_pose, settings)
+        self._move_to(start_pose, settings)
+
+        self._set_status(message=f'joint {sequence}: touch sensing')
+        touch = self._action(self._touch, TouchSense.Goal(start_pose=pose_to_msg(start_pose)),
+                             'touch_sense', JobState.TOUCH_SENSING, timeout_s=600.0)
+        if not touch.success:
+            raise JobError(JobState.TOUCH_SENSING, f'no groove found: {touch.message}')
+        groove_point_mm = msg_to_point(touch.groove_point)
+        record.touch_point_pose = pose_to_msg(Pose(groove_point_mm, start_pose.quaternion_xyzw))
+
+        # Inspection along the marker's weld axis through the touch point (Algorithms 2, 3).
+        self._set_status(JobState.COMPENSATING, f'joint {sequence}: inspecting start and end')
+        inspection_origin = translate_in_frame(
+            Pose(groove_point_mm, marker.quaternion_xyzw), marker,
+            np.array([0.0, -self.get_parameter('inspection_back_mm').value, 0.0]))
+        inspection = self._scan_seam(sequence, inspection_origin, settings.max_joint_length_mm,
+                                     settings.inspection_speed_mm_s, settings, 'inspection')
+        compensation = self._call(self._compensate, Compensate.Request(
+            joint_pose=joint.pose, start_point=inspection.features.start_point,
+            end_point=inspection.features.end_point, top_tilt=inspection.features.top_tilt),
+            'compensate', JobState.COMPENSATING)
+        if not compensation.success:
+            raise JobError(JobState.COMPENSATING, compensation.message)
+        record.error_about_x = compensation.error_about_x
+        record.error_about_y = compensation.error_about_y
+        record.error_about_z = compensation.error_about_z
+        seam_frame = msg_to_pose(compensation.seam_frame)
+
+        # Measuring scan along the corrected seam.
+        self._set_status(JobState.SCANNING, f'joint {sequence}: measuring the groove')
+        length_mm = inspection.features.length / MM
+        scan = self._measure(sequence, seam_frame, length_mm, settings)
+        record.seam_frame = pose_to_msg(seam_frame)
+        record.groove = scan.features
+
+        self._set_status(JobState.PLANNING, f'joint {sequence}: planning')
+        schedule = self._plan_passes(scan.features, procedure_file, 0)
+        record.passes_planned = len(schedule.passes)
+        passes = list(schedule.passes)
+        done = 0
+        while passes:
+            weld_pass = passes.pop(0)
+            total = done + 1 + len(passes)
+            self._set_status(JobState.WELDING,
+                             f'joint {sequence}: pass {done + 1}/{total} (layer '
+                             f'{weld_pass.layer}, pass {weld_pass.pass_in_layer})',
+                             pass_index=done + 1, pass_count=total,
+                             progress=job_progress(index, count, done, total))
+            record.arc_time += self._weld_pass(seam_frame, marker, weld_pass, settings)
+            done += 1
+            self._passes_completed += 1
+            record.passes_completed = done
+            if weld_pass.rescan_after and passes:
+                self._set_status(JobState.SCANNING, f'joint {sequence}: re-scanning after '
+                                                    f'pass {done}')
+                scan = self._measure(sequence, seam_frame, length_mm, settings)
+                self._set_status(JobState.PLANNING, f'joint {sequence}: re-planning')
+                schedule = self._plan_passes(scan.features, procedure_file, done)
+                passes = list(schedule.passes)
+                record.passes_planned = done + len(passes)
+        self._set_status(progress=job_progress(index + 1, count, 0, 0))
+
+    def _measure(self, sequence: int, seam_frame: Pose, length_mm: float,
+                 settings: JobSettings):
+        origin = translate_in_frame(seam_frame, seam_frame,
+                                    np.array([0.0, -settings.overscan_mm, 0.0]))
+        scan = self._scan_seam(sequence, origin, length_mm + 2.0 * settings.overscan_mm,
+                               settings.scan_speed_mm_s, settings, 'measuring scan')
+        return scan
+
+    def _scan_seam(self, sequence: int, origin: Pose, length_mm: float, speed_mm_s: float,
+                   settings: JobSettings, what: str):
+        goal = ScanSeam.Goal(joint_sequence=sequence, seam_frame=pose_to_msg(origin),
+                             scan_length=length_mm * MM, speed=speed_mm_s * MM,
+                             profile_spacing=settings.profile_spacing_mm * MM)
+        expected_s = length_mm / speed_mm_s
+        result = self._action(self._scan, goal, what, JobState.SCANNING,
+                              timeout_s=30.0 + 4.0 * expected_s)
+        if not result.success:
+            raise JobError(JobState.SCANNING, f'{what}: {result.message}')
+        return result
+
+    def _plan_passes(self, features, procedure_file: str, completed: int):
+        request = PlanSchedule.Request(groove=features, completed_passes=completed,
+                                       procedure_file=procedure_file or
+                                       self.get_parameter('procedure_file').value)
+        response = self._call(self._plan, request, 'plan', JobState.PLANNING)
+        if not response.success:
+            raise JobError(JobState.PLANNING, f'schedule refused: {response.message}')
+        if not response.schedule.passes and completed == 0:
+            raise JobError(JobState.PLANNING, 'the planner returned no passes')
+        return response.schedule
+
+    def _weld_pass(self, seam_frame: Pose, marker: Pose, weld_pass, settings: JobSettings) -> float:
+        start = seam_frame @ msg_to_pose(weld_pass.start_pose)
+        end = seam_frame @ msg_to_pose(weld_pass.end_pose)
+        approach = along_wire(start, -settings.retract_mm)
+        self._move_to(above(approach, seam_frame, settings.clearance_mm), settings)
+        self._move_to(approach, settings)
+        self._move_to(start, settings)
+        arc = SetArc.Request(arc_on=True, wire_feed_speed=weld_pass.wire_feed_speed,
+                             current=weld_pass.current, voltage=weld_pass.voltage)
+        response = self._call(self._set_arc, arc, 'set_arc', JobState.WELDING)
+        if not response.success:
+            raise JobError(JobState.WELDING, f'arc did not strike: {response.message}')
+        self._arc_on = True
+        started = self.get_clock().now()
+        try:
+            weave_axis = seam_frame.rotation[:, 0]
+            self._move_to(end, settings, speed_mm_s=weld_pass.travel_speed / MM,
+                          weave_width_mm=weld_pass.weave_width / MM,
+                          weave_frequency_hz=weld_pass.weave_frequency or
+                          settings.weave_frequency_hz,
+                          weave_axis=weave_axis, state=JobState.WELDING)
+        finally:
+            self._arc_off()
+        arc_time_s = (self.get_clock().now() - started).nanoseconds * 1e-9
+        self._set_status(JobState.RETRACTING)
+        retract = along_wire(end, -settings.retract_mm)
+        self._move_to(retract, settings)
+        self._move_to(above(retract, seam_frame, settings.clearance_mm), settings)
+        return arc_time_s
+
+    # --- safe state ------------------------------------------------------------------
+
+    def _arc_off(self) -> None:
+        if not self._set_arc.service_is_ready():
+            self._arc_on = False
+            return
+        future = self._set_arc.call_async(SetArc.Request(arc_on=False))
+        if self._wait_future(future, 5.0) is None:
+            self.get_logger().error('welder did not confirm arc off within 5 s')
+        self._arc_on = False
+
+    def _make_safe(self, retract: bool = True) -> None:
+        """Arc off, motion halted on a ramp, torch retracted when the link allows."""
+        self._arc_off()
+        handle = self._active_goal
+        if handle is not None:
+            self._wait_future(handle.cancel_goal_async(), 5.0)
+            self._active_goal = None
+        if retract and self._robot_connected and self._move.server_is_ready():
+            self._abort.clear()
+            try:
+                state = self._latest_tcp()
+                if state is not None:
+                    self._move_to(along_wire(state, -self._settings().retract_mm),
+                                  self._settings(), state=JobState.RETRACTING)
+            except (JobError, JobAborted) as error:
+                self.get_logger().error(f'retract failed: {error}')
+
+    _last_final_pose: Pose | None = None
+
+    def _latest_tcp(self) -> Pose | None:
+        return self._last_final_pose
+
+    # --- calls -----------------------------------------------------------------------
+
+    def _check_abort(self) -> None:
+        if self._abort.is_set():
+            raise JobAborted(self._abort_reason or 'stopped')
+
+    def _wait_future(self, future, timeout_s: float):
+        event = threading.Event()
+        future.add_done_callback(lambda _f: event.set())
+        deadline = time.monotonic() + timeout_s
+        while not event.wait(0.05):
+            if time.monotonic() > deadline:
+                return None
+        return future.result()
+
+    def _call(self, client, request, what: str, state: JobState):
+        self._check_abort()
+        timeout = self.get_parameter('service_timeout_s').value
+        if not client.wait_for_service(timeout_sec=timeout):
+            raise JobError(state, f'service {client.srv_name} ({what}) is not available after '
+                                  f'{timeout:.0f} s', joint_fatal=True)
+        response = self._wait_future(client.call_async(request), timeout)
+        if response is None:
+            raise JobError(state, f'{what} did not answer within {timeout:.0f} s',
+                           joint_fatal=True)
+        return response
+
+    def _action(self, client: ActionClient, goal, what: str, state: JobState,
+                timeout_s: float, feedback_callback=None):
+        self._check_abort()
+        server_timeout = self.get_parameter('service_timeout_s').value
+        if not client.wait_for_server(timeout_sec=server_timeout):
+            raise JobError(state, f'action server {what} is not available after '
+                                  f'{server_timeout:.0f} s', joint_fatal=True)
+        handle = self._wait_future(client.send_goal_async(goal, feedback_callback),
+                                   server_timeout)
+        if handle is None:
+            raise JobError(state, f'{what} did not accept the goal within '
+                                  f'{server_timeout:.0f} s', joint_fatal=True)
+        if not handle.accepted:
+            raise JobError(state, f'{what} rejected the goal')
+        self._active_goal = handle
+        try:
+            if self._abort.is_set():
+                handle.cancel_goal_async()
+            wrapped = self._wait_future(handle.get_result_async(), timeout_s)
+        finally:
+            self._active_goal = None
+        if wrapped is None:
+            self._wait_future(handle.cancel_goal_async(), 5.0)
+            raise JobError(state, f'{what} did not finish within {timeout_s:.0f} s',
+                           joint_fatal=True)
+        self._check_abort()
+        if wrapped.status == GoalStatus.STATUS_CANCELED:
+            raise JobAborted(f'{what} was cancelled')
+        return wrapped.result
+
+    def _move_to(self, target: Pose, settings: JobSettings, speed_mm_s: float | None = None,
+                 weave_width_mm: float = 0.0, weave_frequency_hz: float = 0.0,
+                 weave_axis: np.ndarray | None = None,
+                 state: JobState | None = None) -> None:
+        speed = speed_mm_s or settings.move_speed_mm_s
+        goal = MoveLinear.Goal(
+            target=pose_to_stamped(target, 'base', self.get_clock().now().to_msg()),
+            speed=speed * MM, acceleration=settings.move_acceleration_mm_s2 * MM,
+            weave_width=weave_width_mm * MM,
+            weave_frequency=weave_frequency_hz if weave_width_mm > 0 else 0.0,
+            weave_pattern='sine' if weave_width_mm > 0 else '')
+        if weave_axis is not None:
+            goal.weave_axis = Vector3(x=float(weave_axis[0]), y=float(weave_axis[1]),
+                                      z=float(weave_axis[2]))
+        step = state or JobState(self._status.state)
+        result = self._action(self._move, goal, 'move_linear', step, timeout_s=600.0)
+        if not result.success:
+            raise JobError(step, f'move failed: {result.message}',
+                           joint_fatal=not self._robot_connected)
+        self._last_final_pose = msg_to_pose(result.final_pose.pose)
+
+
+def main(args: list[str] | None = None) -> None:
+    """Run the sequencer node."""
+    run_node(Sequencer, args, multi_threaded=True)
