@@ -81,10 +81,15 @@ class Sequencer(Node):
         for name, (default, low, high, text) in self._FLOAT_PARAMETERS.items():
             self.declare_parameter(name, default, ParameterDescriptor(
                 description=text, floating_point_range=_float_range(low, high)))
-        self.declare_parameter('capture_pose', [330.0, 150.0, 260.0, 0.0, 90.0, 0.0],
-                               ParameterDescriptor(
-                                   description='TCP pose from which the camera sees every '
-                                               'joint: X, Y, Z (mm), A, B, C (deg) in base.'))
+        self.declare_parameter(
+            'capture_poses', [300.0, 160.0, 20.0, 0.0, 89.0, 0.0],
+            ParameterDescriptor(description='TCP poses from which the camera looks for joints, '
+                                            'six values each: X, Y, Z (mm), A, B, C (deg) in '
+                                            'base; joints seen from several are merged.'))
+        self.declare_parameter('merge_tolerance_mm', 10.0, ParameterDescriptor(
+            description='Two sightings of one sequence number farther apart than this are '
+                        'two markers with the same number: an error, mm.',
+            floating_point_range=_float_range(0.5, 100.0)))
         self.declare_parameter('procedure_file', '', ParameterDescriptor(
             description='WPS YAML for the planner (empty: the planner default).'))
         self.declare_parameter('continue_on_joint_fault', True, ParameterDescriptor(
@@ -131,15 +136,15 @@ class Sequencer(Node):
 
     def _check_parameters(self, parameters) -> SetParametersResult:
         for parameter in parameters:
-            if parameter.name == 'capture_pose':
+            if parameter.name == 'capture_poses':
                 values = list(parameter.value)
-                if len(values) != 6 or not all(math.isfinite(v) for v in values):
+                if not values or len(values) % 6 or not all(math.isfinite(v) for v in values):
                     return SetParametersResult(
-                        successful=False,
-                        reason='capture_pose needs 6 finite values: X Y Z (mm) A B C (deg)')
-                if abs(values[4]) >= 90.0:
+                        successful=False, reason='capture_poses needs groups of 6 finite '
+                                                 'values: X Y Z (mm) A B C (deg)')
+                if any(abs(b) >= 90.0 for b in values[4::6]):
                     return SetParametersResult(successful=False,
-                                               reason='capture_pose B must be within (-90, 90)')
+                                               reason='capture_poses: B must be within (-90, 90)')
             if parameter.name == 'procedure_file' and not isinstance(parameter.value, str):
                 return SetParametersResult(successful=False, reason='procedure_file is a path')
         if self._busy.locked():
@@ -257,15 +262,8 @@ class Sequencer(Node):
         settings = self._settings()
         self._joints_completed = 0
         self._passes_completed = 0
-        capture = Pose.from_kuka(*self.get_parameter('capture_pose').value)
-        self._set_status(JobState.LOCALIZING, 'moving to the capture pose', joint_sequence=0,
-                         pass_index=0, pass_count=0, progress=0.0)
-        self._move_to(capture, settings)
-        response = self._call(self._localize, Localize.Request(timeout=5.0), 'localize',
-                              JobState.LOCALIZING)
-        if not response.success:
-            raise JobError(JobState.LOCALIZING, f'localisation failed: {response.message}')
-        joints = [j for j in response.joints if j.sequence_number >= request.first_joint]
+        joints = self._localize_all(settings)
+        joints = [j for j in joints if j.sequence_number >= request.first_joint]
         joints = joints[:self.get_parameter('max_joints').value]
         if not joints:
             raise JobError(JobState.LOCALIZING,
@@ -301,6 +299,40 @@ class Sequencer(Node):
         if failures:
             result.message += f'; failed: joint(s) {", ".join(map(str, failures))}'
         return result
+
+    def _localize_all(self, settings: JobSettings) -> list:
+        """Localise from every capture pose and merge the sightings by sequence number."""
+        values = list(self.get_parameter('capture_poses').value)
+        captures = [Pose.from_kuka(*values[i:i + 6]) for i in range(0, len(values), 6)]
+        tolerance = self.get_parameter('merge_tolerance_mm').value
+        found: dict[int, object] = {}
+        messages = []
+        for number, capture in enumerate(captures, start=1):
+            self._set_status(JobState.LOCALIZING,
+                             f'capture {number}/{len(captures)}: moving to the capture pose',
+                             joint_sequence=0, pass_index=0, pass_count=0, progress=0.0)
+            self._move_to(capture, settings, state=JobState.LOCALIZING)
+            response = self._call(self._localize, Localize.Request(timeout=5.0), 'localize',
+                                  JobState.LOCALIZING)
+            if not response.success:
+                messages.append(f'capture {number}: {response.message}')
+                continue
+            for joint in response.joints:
+                known = found.get(joint.sequence_number)
+                if known is None:
+                    found[joint.sequence_number] = joint
+                    continue
+                gap = msg_to_pose(known.pose).translation_error_mm(msg_to_pose(joint.pose))
+                if gap > tolerance:
+                    raise JobError(JobState.LOCALIZING,
+                                   f'two markers carry sequence number {joint.sequence_number} '
+                                   f'({gap:.0f} mm apart)')
+                if joint.reprojection_error_px < known.reprojection_error_px:
+                    found[joint.sequence_number] = joint
+        if not found:
+            detail = '; '.join(messages) or 'no marker found'
+            raise JobError(JobState.LOCALIZING, f'no joint in view ({detail})')
+        return [found[key] for key in sorted(found)]
 
     def _publish_record(self, record: JointResult) -> None:
         record.header.stamp = self.get_clock().now().to_msg()
