@@ -2,13 +2,12 @@
 
 Joint payload format (QR)
 -------------------------
-``WELD-JOINT;seq=<n>;name=<text>`` -- ``seq`` (required) is the joint's place in
-the welding sequence, a non-negative integer; ``name`` is optional (no ``;``).
-Keys are case-insensitive, unknown keys are ignored (room for later fields).
-A bare integer payload (``"3"``) is accepted as ``seq=3`` with no name. Any
-other payload is not a joint marker and is rejected with a reason.
-ArUco/AprilTag markers carry only an id; it maps to a sequence number through
-an optional table (default: the id is the sequence number).
+The one format of the cell, :mod:`weld_core.marker_payload`:
+``weldjoint:<sequence>[:<name>]`` (e.g. ``weldjoint:2:plate_A``), or a bare
+sequence number (``"3"``). Any other payload is not a joint marker and is
+rejected with a reason. ArUco/AprilTag markers carry only an id; it maps to a
+sequence number through an optional table (default: the id is the sequence
+number).
 
 Corner convention
 -----------------
@@ -31,70 +30,40 @@ the intersections of the fitted edge lines.
 
 from __future__ import annotations
 
-import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
 
+from weld_core.marker_payload import MarkerPayloadError, format_joint_payload, parse_joint_payload
 from weld_localization.errors import ImageReadError, PayloadError
 
-PAYLOAD_PREFIX = 'WELD-JOINT'
-_BARE_INT = re.compile(r'^\s*(\d{1,9})\s*$')
 
 
 def make_payload(sequence_number: int, name: str = '') -> str:
-    """The QR payload of a joint.
-
-    Args:
-        sequence_number: Place in the welding sequence (>= 0).
-        name: Optional joint name (no ``;`` or ``=``).
+    """The QR payload of a joint (:func:`weld_core.marker_payload.format_joint_payload`).
 
     Raises:
-        PayloadError: Negative sequence or a name with separators.
+        PayloadError: Sequence out of 1..9999 or an invalid name.
     """
-    if int(sequence_number) < 0:
-        raise PayloadError(f'sequence number {sequence_number} must be >= 0')
-    if ';' in name or '=' in name:
-        raise PayloadError(f'joint name {name!r} must not contain ";" or "="')
-    text = f'{PAYLOAD_PREFIX};seq={int(sequence_number)}'
-    return f'{text};name={name}' if name else text
+    try:
+        return format_joint_payload(int(sequence_number), name or None)
+    except MarkerPayloadError as exc:
+        raise PayloadError(str(exc)) from exc
 
 
 def parse_payload(payload: str) -> tuple[int, str]:
-    """Sequence number and name of a joint payload (see the module docstring).
-
-    Args:
-        payload: Decoded marker text.
-
-    Returns:
-        ``(sequence_number, name)``; the name is ``''`` when absent.
+    """Sequence number and name ('' if none) of a joint payload.
 
     Raises:
         PayloadError: The text is not a joint payload; the message says why.
     """
-    bare = _BARE_INT.match(payload)
-    if bare:
-        return int(bare.group(1)), ''
-    parts = [p.strip() for p in payload.strip().split(';')]
-    if not parts or parts[0].upper() != PAYLOAD_PREFIX:
-        raise PayloadError(f'payload {payload!r} is neither an integer nor '
-                           f'"{PAYLOAD_PREFIX};seq=<n>[;name=<text>]"')
-    values: dict[str, str] = {}
-    for part in parts[1:]:
-        if not part:
-            continue
-        key, sep, value = part.partition('=')
-        if not sep:
-            raise PayloadError(f'payload {payload!r}: field {part!r} is not key=value')
-        values[key.strip().lower()] = value.strip()
-    if 'seq' not in values:
-        raise PayloadError(f'payload {payload!r} has no seq=<n> field')
-    if not re.fullmatch(r'\d{1,9}', values['seq']):
-        raise PayloadError(f'payload {payload!r}: seq={values["seq"]!r} is not a '
-                           f'non-negative integer')
-    return int(values['seq']), values.get('name', '')
+    try:
+        sequence, name = parse_joint_payload(payload)
+    except MarkerPayloadError as exc:
+        raise PayloadError(str(exc)) from exc
+    return sequence, name or ''
 
 
 @dataclass(frozen=True)

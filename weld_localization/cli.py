@@ -1,0 +1,101 @@
+"""``weld calibrate camera`` and ``weld calibrate hand-eye``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from weld_core.errors import WeldError
+
+
+def _camera(args: argparse.Namespace) -> int:
+    from weld_localization.camera_calibration import (calibrate_camera_from_directory,
+                                                      parse_board, write_camera_info)
+    try:
+        board = parse_board(args.board)
+        calibration = calibrate_camera_from_directory(args.images, board, args.square,
+                                                      args.camera_name)
+        write_camera_info(args.out, calibration)
+    except WeldError as exc:
+        print(f'weld calibrate camera: error: {exc}', file=sys.stderr)
+        return 2
+    summary = calibration.to_dict()
+    summary['out'] = args.out
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        k = calibration.camera_matrix
+        print(f'fx {k[0, 0]:.2f}  fy {k[1, 1]:.2f}  cx {k[0, 2]:.2f}  cy {k[1, 2]:.2f} px')
+        print('distortion k1 k2 p1 p2 k3: ' + ' '.join(f'{v:.5f}' for v in calibration.distortion))
+        print(f'RMS reprojection error {calibration.rms_px:.4f} px over '
+              f'{len(calibration.per_image_rms_px)} images')
+        for name, rms in calibration.per_image_rms_px.items():
+            print(f'  {name}: {rms:.4f} px')
+        for name, reason in calibration.rejected.items():
+            print(f'  not used: {name}: {reason}')
+        print(f'written {args.out}')
+    return 0
+
+
+def _hand_eye(args: argparse.Namespace) -> int:
+    from weld_localization.camera_calibration import parse_board, read_camera_info
+    from weld_localization.hand_eye import (calibrate_hand_eye, read_pose_file, resolve_records,
+                                            write_hand_eye)
+    try:
+        records = read_pose_file(args.poses)
+        board = parse_board(args.board) if args.board else None
+        camera = read_camera_info(args.camera) if args.camera else None
+        gripper, target, rejected = resolve_records(records, board, args.square, camera)
+        result = calibrate_hand_eye(gripper, target, args.method)
+        if args.out:
+            write_hand_eye(args.out, result)
+    except WeldError as exc:
+        print(f'weld calibrate hand-eye: error: {exc}', file=sys.stderr)
+        return 2
+    summary = result.to_dict()
+    summary['rejected'] = rejected
+    summary['out'] = args.out
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        x, y, z, a, b, c = result.camera_in_tcp.to_kuka()
+        print(f'camera in tcp (gHe, {result.method}): X {x:.3f} Y {y:.3f} Z {z:.3f} mm, '
+              f'A {a:.3f} B {b:.3f} C {c:.3f} deg')
+        print(f'residual over pose pairs: {result.translation_error_mm:.4f} mm, '
+              f'{result.rotation_error_rad:.5f} rad ({result.motion.poses} poses)')
+        for name, reason in rejected.items():
+            print(f'  not used: {name}: {reason}')
+        if args.out:
+            print(f'written {args.out}')
+    for warning in result.motion.warnings:
+        print(f'warning: {warning}', file=sys.stderr)
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``calibrate`` with the ``camera`` and ``hand-eye`` subcommands."""
+    parser = subparsers.add_parser('calibrate', help='camera and hand-eye calibration')
+    sub = parser.add_subparsers(dest='calibrate_command', required=True)
+
+    camera = sub.add_parser('camera', help='intrinsics and distortion from checkerboard images')
+    camera.add_argument('--images', required=True, help='folder of checkerboard images')
+    camera.add_argument('--board', required=True,
+                        help='inner corners COLSxROWS, as OpenCV counts them (e.g. 9x6)')
+    camera.add_argument('--square', required=True, type=float, help='square edge, mm')
+    camera.add_argument('--out', required=True, help='camera_info YAML to write')
+    camera.add_argument('--camera-name', default='camera', help='camera_name in the YAML')
+    camera.add_argument('--json', action='store_true', help='print the result as JSON')
+    camera.set_defaults(func=_camera)
+
+    hand_eye = sub.add_parser('hand-eye', help='eye-in-hand AX=XB calibration (gHe)')
+    hand_eye.add_argument('--poses', required=True,
+                          help='YAML or CSV of TCP poses with target poses or images')
+    hand_eye.add_argument('--method', default='tsai',
+                          choices=['tsai', 'park', 'horaud', 'andreff', 'daniilidis'])
+    hand_eye.add_argument('--board', help='inner corners COLSxROWS (poses given by image)')
+    hand_eye.add_argument('--square', type=float, help='square edge, mm (poses given by image)')
+    hand_eye.add_argument('--camera', help='camera_info YAML (poses given by image)')
+    hand_eye.add_argument('--out', help='hand-eye YAML to write')
+    hand_eye.add_argument('--json', action='store_true', help='print the result as JSON')
+    hand_eye.set_defaults(func=_hand_eye)
