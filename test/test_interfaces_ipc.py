@@ -34,6 +34,29 @@ def test_autouse_fixture_isolates_each_test(ros_domain_id):
     assert os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
 
 
+@pytest.mark.parametrize('kind', ['msg', 'srv', 'action'])
+def test_every_definition_is_built_and_installed(kind):
+    """Each .msg/.srv/.action in weld_interfaces/ imports from the venv.
+
+    Fails when a definition was added but the venv was not rebuilt
+    (`make` does that) or it is missing from CMakeLists.txt.
+    """
+    import importlib
+    module = importlib.import_module(f'weld_interfaces.{kind}')
+    names = sorted(p.stem for p in (HERE.parent / 'weld_interfaces' / kind).glob(f'*.{kind}'))
+    assert names
+    missing = [n for n in names if not hasattr(module, n)]
+    assert not missing, f'not in the installed weld_interfaces.{kind}: {missing} (run make)'
+    for name in names:
+        cls = getattr(module, name)
+        if kind == 'msg':
+            cls()
+        elif kind == 'srv':
+            cls.Request(), cls.Response()
+        else:
+            cls.Goal(), cls.Result(), cls.Feedback()
+
+
 @pytest.fixture
 def ipc_server(tmp_path):
     ns = f'/ipc_{os.getpid()}'

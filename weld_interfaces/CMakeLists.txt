@@ -48,6 +48,17 @@ set(action_files
   "action/TouchSense.action"
 )
 
+# Every definition in msg/, srv/ and action/ must be listed above.
+file(GLOB _on_disk RELATIVE "${CMAKE_CURRENT_SOURCE_DIR}" CONFIGURE_DEPENDS
+  "${CMAKE_CURRENT_SOURCE_DIR}/msg/*.msg"
+  "${CMAKE_CURRENT_SOURCE_DIR}/srv/*.srv"
+  "${CMAKE_CURRENT_SOURCE_DIR}/action/*.action")
+set(_unlisted ${_on_disk})
+list(REMOVE_ITEM _unlisted ${msg_files} ${srv_files} ${action_files})
+if(_unlisted)
+  message(FATAL_ERROR "weld_interfaces: not listed in CMakeLists.txt: ${_unlisted}")
+endif()
+
 rosidl_generate_interfaces(${PROJECT_NAME}
   ${msg_files}
   ${srv_files}
