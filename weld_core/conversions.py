@@ -13,13 +13,12 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point, Pose as PoseMsg, PoseStamped, Quaternion, Vector3
 from sensor_msgs.msg import CameraInfo, Image, PointField, PointCloud2
 
-from weld_core.errors import WeldError
+from weld_core.errors import WeldError  # noqa: F401  (re-exported for callers)
 from weld_core.frames import Pose
+from weld_core.pointcloud import ConversionError, parse_profile_bytes
 from weld_core.units import MM_PER_M
 
 
-class ConversionError(WeldError, ValueError):
-    """A message cannot be converted (wrong layout, encoding or size)."""
 
 
 # --- time -----------------------------------------------------------------------
@@ -144,29 +143,9 @@ def pointcloud2_to_profile(msg: PointCloud2) -> tuple[np.ndarray, np.ndarray]:
         ConversionError: Missing x/z fields, a non-float32 type, or a data size
             that does not match width*height*point_step.
     """
-    fields = {f.name: f for f in msg.fields}
-    for name in ('x', 'z'):
-        if name not in fields:
-            raise ConversionError(f'PointCloud2 has no field {name!r} '
-                                  f'(fields: {sorted(fields)})')
-        if fields[name].datatype != _FLOAT32:
-            raise ConversionError(f'PointCloud2 field {name!r} is not float32')
-    n = msg.width * msg.height
-    if msg.point_step < 8 or len(msg.data) != n * msg.point_step:
-        raise ConversionError(f'PointCloud2 data is {len(msg.data)} bytes, expected '
-                              f'{n} points x {msg.point_step} bytes')
-    dtype = np.dtype({'names': ['x', 'z'], 'formats': ['<f4', '<f4'],
-                      'offsets': [fields['x'].offset, fields['z'].offset],
-                      'itemsize': msg.point_step})
-    if msg.is_bigendian:
-        dtype = dtype.newbyteorder('>')
-    points = np.frombuffer(bytes(msg.data), dtype=dtype, count=n)
-    x = points['x'].astype(np.float64) * MM_PER_M
-    z = points['z'].astype(np.float64) * MM_PER_M
-    invalid = ~(np.isfinite(x) & np.isfinite(z))
-    x[invalid] = np.nan
-    z[invalid] = np.nan
-    return x, z
+    fields = {f.name: (f.offset, f.datatype) for f in msg.fields}
+    return parse_profile_bytes(msg.data, fields, msg.width, msg.height, msg.point_step,
+                               bool(msg.is_bigendian))
 
 
 # --- camera ---------------------------------------------------------------------
