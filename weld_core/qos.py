@@ -9,6 +9,8 @@
   reliable, keep last 10.
 * :data:`RECORD_QOS`: a latched history (one record per joint of a job):
   reliable, transient local, keep last 100.
+* :data:`CLOCK_QOS`: the simulated ``/clock`` (keep last 1, best effort, as
+  rclpy's TimeSource subscribes).
 """
 
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
@@ -42,4 +44,12 @@ RECORD_QOS = QoSProfile(
     depth=100,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+# /clock as rclcpp::ClockQoS and rclpy's TimeSource expect it: keep last 1, best effort.
+CLOCK_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.BEST_EFFORT,
+    durability=DurabilityPolicy.VOLATILE,
 )
