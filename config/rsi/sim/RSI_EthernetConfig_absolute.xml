@@ -1,0 +1,33 @@
+<ROOT>
+   <!-- Simulated cell (sim_robot sends to localhost). RSI_ON(#ABSOLUTE): RKorr is the total offset from where RSI started. HOLDON=1 on RKorr is required: a late cycle must keep the last offset, a reset to 0 would jump back to the start pose. -->
+   <CONFIG>
+      <IP_NUMBER>127.0.0.1</IP_NUMBER>   <!-- the PC running rsi_bridge -->
+      <PORT>49152</PORT>          <!-- rsi_bridge listens here -->
+      <SENTYPE>ImFree</SENTYPE>   <!-- Type in <Sen Type="..."> -->
+      <ONLYSEND>FALSE</ONLYSEND>  <!-- the controller expects an answer every cycle -->
+   </CONFIG>
+   <SEND>
+      <ELEMENTS>
+         <ELEMENT TAG="DEF_RIst" TYPE="DOUBLE" INDX="INTERNAL" />
+         <ELEMENT TAG="DEF_RSol" TYPE="DOUBLE" INDX="INTERNAL" />
+         <ELEMENT TAG="DEF_AIPos" TYPE="DOUBLE" INDX="INTERNAL" />
+         <ELEMENT TAG="DEF_ASPos" TYPE="DOUBLE" INDX="INTERNAL" />
+         <ELEMENT TAG="DEF_Delay" TYPE="LONG" INDX="INTERNAL" />
+         <ELEMENT TAG="Digout.o1" TYPE="BOOL" INDX="1" />
+         <ELEMENT TAG="Digout.o2" TYPE="BOOL" INDX="2" />
+         <ELEMENT TAG="Digout.o3" TYPE="BOOL" INDX="3" />
+      </ELEMENTS>
+   </SEND>
+   <RECEIVE>
+      <ELEMENTS>
+         <ELEMENT TAG="RKorr.X" TYPE="DOUBLE" INDX="1" HOLDON="1" />
+         <ELEMENT TAG="RKorr.Y" TYPE="DOUBLE" INDX="2" HOLDON="1" />
+         <ELEMENT TAG="RKorr.Z" TYPE="DOUBLE" INDX="3" HOLDON="1" />
+         <ELEMENT TAG="RKorr.A" TYPE="DOUBLE" INDX="4" HOLDON="1" />
+         <ELEMENT TAG="RKorr.B" TYPE="DOUBLE" INDX="5" HOLDON="1" />
+         <ELEMENT TAG="RKorr.C" TYPE="DOUBLE" INDX="6" HOLDON="1" />
+         <ELEMENT TAG="DiO" TYPE="LONG" INDX="7" HOLDON="1" />
+         <ELEMENT TAG="Stop" TYPE="BOOL" INDX="8" HOLDON="1" />
+      </ELEMENTS>
+   </RECEIVE>
+</ROOT>

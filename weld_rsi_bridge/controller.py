@@ -1,0 +1,451 @@
+"""The per-cycle RSI controller: one robot datagram in, one reply out.
+
+Owned by the UDP thread (:mod:`weld_rsi_bridge.udp_server`); other threads talk
+to it only through :meth:`RsiController.submit` (a lock-free deque drained at
+the start of each cycle) and read :attr:`RsiController.snapshot` (an immutable
+object replaced each cycle), so nothing the ROS side does can delay a reply.
+
+Each cycle:
+
+1. Path: the active :class:`~weld_rsi_bridge.trajectory.LinearMove` gives the
+   nominal pose (or the nominal pose holds).
+2. Sensor-adaptive input (the paper's SAIC): each correction received is added
+   once to a cumulative target correction; the applied correction slews toward
+   it at ``correction_rate`` and is added on top of the path, never to the
+   profile itself, so the profile is not distorted.
+3. Weave offset on top.
+4. Safety: the step from the last commanded pose is checked
+   (:func:`~weld_rsi_bridge.safety.step_violation`); a violation holds and faults.
+5. Reply: ``#ABSOLUTE``: the correction from the RSI start pose (``RSol``);
+   ``#RELATIVE``: the increment from the last commanded pose, re-synchronised to
+   ``RIst`` whenever the robot's Delay count shows a reply was not applied.
+
+The trajectory advances once per new IPOC, not by wall clock: when robot
+packets stop and resume, the path resumes where it was (no jump).
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import threading
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from weld_core.frames import rotation_angle_deg
+from weld_rsi_bridge.errors import MalformedDatagram, MoveRejected
+from weld_rsi_bridge.protocol import (CARTESIAN_AXES, Datagram, RsiConfig, correction_between,
+                                      frame_to_rp, rp_to_frame, sen_format)
+from weld_rsi_bridge.safety import SafetyLimits, check_move, step_violation
+from weld_rsi_bridge.trajectory import LinearMove, WeaveSpec
+
+MODES = ('relative', 'absolute')
+# A resumed robot further than this from the last command has been moved by someone else.
+_RESYNC_TOLERANCE_MM = 0.5
+_RESYNC_TOLERANCE_DEG = 0.2
+
+
+@dataclass
+class MoveHandle:
+    """A move handed to the RSI thread, and how it went (written by the RSI thread only).
+
+    Attributes:
+        move: The planned move.
+        done: Set when the move finished, failed or was cancelled.
+        success: True when it reached its target.
+        message: Reason of a failure, or 'cancelled'.
+        final_frame: Measured RIst (X, Y, Z mm, A, B, C deg) at the end.
+        position_error_mm: Distance from the final measured pose to the commanded end pose, mm.
+        orientation_error_deg: Angle from the final measured pose to the commanded end pose, deg.
+        progress: 0..1 so far.
+        remaining_mm: Straight-line distance left, mm.
+        current_frame: Latest measured RIst.
+    """
+
+    move: LinearMove
+    done: threading.Event = field(default_factory=threading.Event)
+    success: bool = False
+    message: str = ''
+    final_frame: tuple[float, ...] | None = None
+    position_error_mm: float = math.nan
+    orientation_error_deg: float = math.nan
+    progress: float = 0.0
+    remaining_mm: float = 0.0
+    current_frame: tuple[float, ...] | None = None
+
+
+@dataclass(frozen=True)
+class ControllerSnapshot:
+    """State of the controller after a cycle (immutable; replaced every cycle).
+
+    Attributes:
+        ipoc: IPOC of the last robot datagram.
+        robot_delay: The robot's Delay D (late-reply count reported by the controller).
+        measured_frame: RIst (X, Y, Z mm, A, B, C deg), base.
+        commanded_frame: The pose commanded this cycle.
+        moving: A move is executing.
+        stopped: The RSI stop signal is being sent.
+        correction_mm: Cumulative sensor correction applied, translation (3,), mm, base.
+        correction_rotvec_deg: Cumulative sensor correction applied, rotation vector (3,), deg, base.
+        fault: Empty when healthy, else the latest fault.
+        cycles: Cycles stepped (new IPOCs).
+        duplicates: Datagrams with an IPOC already answered.
+        resyncs: Times the commanded pose was re-synchronised to RIst.
+        rejected_corrections: Sensor corrections refused (cumulative limit).
+    """
+
+    ipoc: int = 0
+    robot_delay: int = 0
+    measured_frame: tuple[float, ...] | None = None
+    commanded_frame: tuple[float, ...] | None = None
+    moving: bool = False
+    stopped: bool = False
+    correction_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    correction_rotvec_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    fault: str = ''
+    cycles: int = 0
+    duplicates: int = 0
+    resyncs: int = 0
+    rejected_corrections: int = 0
+
+
+class RsiController:
+    """Turns each robot datagram into the reply (see the module docstring)."""
+
+    def __init__(self, config: RsiConfig, mode: str = 'relative', cycle_s: float = 0.004,
+                 limits: SafetyLimits | None = None, stop_key: str = 'Stop',
+                 rotation_speed_deg_s: float = 60.0):
+        """Set up the controller.
+
+        Args:
+            config: The RSI configuration (RECEIVE must contain RKorr.X..C).
+            mode: ``relative`` (RSI_ON(#RELATIVE)) or ``absolute``.
+            cycle_s: RSI cycle, s.
+            limits: Safety limits (defaults if None).
+            stop_key: RECEIVE field that carries the RSI stop signal (``Stop``);
+                if the config has no such field, a stop only holds the robot.
+            rotation_speed_deg_s: Highest orientation speed of moves, deg/s.
+
+        Raises:
+            MoveRejected: Unknown mode.
+            RsiConfigError: RECEIVE lacks the RKorr fields.
+        """
+        from weld_rsi_bridge.errors import RsiConfigError
+        if mode not in MODES:
+            raise MoveRejected(f'correction mode {mode!r} is not one of {MODES}')
+        self.mode = mode
+        self.cycle_s = float(cycle_s)
+        self.limits = limits or SafetyLimits()
+        self.rotation_speed_deg_s = float(rotation_speed_deg_s)
+        self.format = sen_format(config)
+        keys = self.format.keys
+        missing = [f'RKorr.{a}' for a in CARTESIAN_AXES if f'RKorr.{a}' not in keys]
+        if missing:
+            raise RsiConfigError(f'RECEIVE has no {", ".join(missing)}: the bridge corrects with RKorr')
+        self._korr_index = [keys.index(f'RKorr.{a}') for a in CARTESIAN_AXES]
+        self._stop_index = keys.index(stop_key) if stop_key in keys else None
+        self._dio_index = keys.index('DiO') if 'DiO' in keys else None
+        self.has_stop_signal = self._stop_index is not None
+        self._template = [0] * len(keys)
+        self._commands: collections.deque = collections.deque()
+        self.snapshot = ControllerSnapshot()
+        self.digital_outputs = 0
+        self._reset_state()
+
+    # --- thread-safe interface -------------------------------------------------
+
+    def submit(self, command: tuple) -> None:
+        """Queue a command for the next cycle (any thread; never blocks).
+
+        Commands: ``('move', MoveHandle)``, ``('cancel', MoveHandle)``,
+        ``('correct', translation_mm (3,), rotvec_deg (3,))``, ``('stop', reason)``,
+        ``('reset',)``, ``('clear_correction',)``, ``('gap',)``.
+        """
+        self._commands.append(command)
+
+    def plan_move(self, target_rotation: np.ndarray, target_position_mm: np.ndarray,
+                  speed_mm_s: float, acceleration_mm_s2: float,
+                  weave: WeaveSpec | None = None) -> MoveHandle:
+        """Plan a move from the current nominal pose and check it against the limits.
+
+        Call from the ROS side, then :meth:`submit` ``('move', handle)``.
+
+        Raises:
+            MoveRejected: No robot connection yet, RSI stopped, or a limit broken.
+        """
+        snap = self.snapshot
+        nominal = self._nominal_frame
+        if nominal is None:
+            raise MoveRejected('no robot datagram received yet: the start pose is unknown')
+        if snap.stopped:
+            raise MoveRejected('RSI stop is active: reset it first')
+        start_r, start_p = frame_to_rp(nominal)
+        move = LinearMove(start_r, start_p, target_rotation, target_position_mm, speed_mm_s,
+                          acceleration_mm_s2, self.cycle_s, self.rotation_speed_deg_s, weave)
+        check_move(self.limits, move)
+        return MoveHandle(move)
+
+    # --- RSI thread ------------------------------------------------------------
+
+    def _reset_state(self) -> None:
+        self._initialised = False
+        self._last_ipoc: int | None = None
+        self._last_delay: float | None = None
+        self._last_reply: bytes | None = None
+        self._cmd_r = np.eye(3)
+        self._cmd_p = np.zeros(3)
+        self._nom_r = np.eye(3)
+        self._nom_p = np.zeros(3)
+        self._nominal_frame: tuple[float, ...] | None = None
+        self._target_corr_r = np.eye(3)
+        self._target_corr_p = np.zeros(3)
+        self._corr_r = np.eye(3)
+        self._corr_p = np.zeros(3)
+        self._corr_pending = False
+        self._start_key: tuple[float, ...] | None = None
+        self._start_r = np.eye(3)
+        self._start_p = np.zeros(3)
+        self._handle: MoveHandle | None = None
+        self._finishing: MoveHandle | None = None
+        self._stopped = False
+        self._fault = ''
+        self._gap = False
+        self._cycles = 0
+        self._duplicates = 0
+        self._resyncs = 0
+        self._rejected = 0
+
+    def _finish(self, handle: MoveHandle, success: bool, message: str,
+                frame: tuple[float, ...] | None) -> None:
+        handle.success = success
+        handle.message = message
+        handle.final_frame = frame
+        handle.done.set()
+
+    def _abort_move(self, message: str, frame: tuple[float, ...] | None) -> None:
+        if self._handle is not None:
+            self._finish(self._handle, False, message, frame)
+            self._handle = None
+
+    def _drain(self, measured: tuple[float, ...]) -> None:
+        while self._commands:
+            command = self._commands.popleft()
+            kind = command[0]
+            if kind == 'move':
+                handle: MoveHandle = command[1]
+                if self._stopped:
+                    self._finish(handle, False, 'RSI stop is active', measured)
+                elif self._handle is not None or self._finishing is not None:
+                    self._finish(handle, False, 'another move is executing', measured)
+                elif not (np.allclose(handle.move.start_position_mm, self._nom_p, atol=1e-6)
+                          and np.allclose(handle.move.start_rotation, self._nom_r, atol=1e-9)):
+                    self._finish(handle, False, 'the nominal pose changed since the move was '
+                                 'planned; plan it again', measured)
+                else:
+                    self._handle = handle
+            elif kind == 'cancel':
+                if self._handle is command[1]:
+                    self._handle.move.cancel()
+            elif kind == 'correct':
+                self._add_correction(np.asarray(command[1], float), np.asarray(command[2], float))
+            elif kind == 'stop':
+                self._stopped = True
+                self._fault = f'stopped: {command[1]}'
+                self._abort_move(f'stopped: {command[1]}', measured)
+            elif kind == 'reset':
+                self._stopped = False
+                self._fault = ''
+            elif kind == 'clear_correction':
+                if self._handle is None:
+                    # Fold the applied correction into the nominal pose: no motion.
+                    self._nom_r = self._corr_r @ self._nom_r
+                    self._nom_p = self._nom_p + self._corr_p
+                    self._target_corr_r = self._target_corr_r @ self._corr_r.T
+                    self._target_corr_p = self._target_corr_p - self._corr_p
+                    self._corr_r = np.eye(3)
+                    self._corr_p = np.zeros(3)
+            elif kind == 'gap':
+                self._gap = True
+
+    def _add_correction(self, translation_mm: np.ndarray, rotvec_deg: np.ndarray) -> None:
+        if not (np.all(np.isfinite(translation_mm)) and np.all(np.isfinite(rotvec_deg))):
+            self._rejected += 1
+            self._fault = 'sensor correction with non-finite values refused'
+            return
+        new_p = self._target_corr_p + translation_mm
+        new_r = Rotation.from_rotvec(np.radians(rotvec_deg)).as_matrix() @ self._target_corr_r
+        if (np.linalg.norm(new_p) > self.limits.max_total_correction_mm
+                or rotation_angle_deg(new_r) > self.limits.max_total_correction_deg):
+            self._rejected += 1
+            self._fault = (f'sensor correction refused: the cumulative correction would exceed '
+                           f'{self.limits.max_total_correction_mm} mm / '
+                           f'{self.limits.max_total_correction_deg} deg')
+            return
+        self._target_corr_p = new_p
+        self._target_corr_r = new_r
+        self._corr_pending = True
+
+    def _slew_correction(self) -> None:
+        step_mm = self.limits.correction_rate_mm_s * self.cycle_s
+        diff = self._target_corr_p - self._corr_p
+        distance = float(np.linalg.norm(diff))
+        self._corr_p = self._target_corr_p.copy() if distance <= step_mm else \
+            self._corr_p + diff * (step_mm / distance)
+        step_deg = self.limits.correction_rate_deg_s * self.cycle_s
+        relative = self._target_corr_r @ self._corr_r.T
+        angle = rotation_angle_deg(relative)
+        if angle <= step_deg:
+            self._corr_r = self._target_corr_r.copy()
+        else:
+            rotvec = Rotation.from_matrix(relative).as_rotvec()
+            self._corr_r = Rotation.from_rotvec(rotvec * (step_deg / angle)).as_matrix() @ self._corr_r
+        self._corr_pending = distance > step_mm or angle > step_deg
+
+    def _initialise(self, measured: tuple[float, ...]) -> None:
+        self._cmd_r, self._cmd_p = frame_to_rp(measured)
+        self._nom_r, self._nom_p = self._cmd_r.copy(), self._cmd_p.copy()
+        self._initialised = True
+
+    def hold_reply(self, ipoc: int) -> bytes:
+        """A reply that holds the robot where it is (zero increment / last absolute offset)."""
+        if self.mode == 'absolute' and self._last_reply is not None and self._initialised:
+            values = list(self._last_values)
+        else:
+            values = list(self._template)
+        if self._stop_index is not None:
+            values[self._stop_index] = int(self._stopped)
+        return self.format.format(tuple(values), ipoc)
+
+    def step(self, datagram: Datagram) -> bytes:
+        """Process one robot datagram and return the reply.
+
+        Args:
+            datagram: A parsed ``<Rob>`` datagram.
+
+        Returns:
+            The ``<Sen>`` reply bytes, IPOC echoed.
+
+        Raises:
+            MalformedDatagram: RIst missing or invalid (the caller counts it; no reply).
+        """
+        measured = datagram.numbers('RIst', CARTESIAN_AXES)
+        if measured is None:
+            raise MalformedDatagram('<Rob> has no RIst: the bridge needs DEF_RIst in SEND')
+        if datagram.ipoc == self._last_ipoc:
+            # A repeated IPOC is not a new cycle: answer it, but do not advance.
+            self._duplicates += 1
+            self.snapshot = self._snapshot(datagram, measured)
+            return self.hold_reply(datagram.ipoc)
+        self._last_ipoc = datagram.ipoc
+        delay = datagram.values.get('Delay.D')
+        rsol = datagram.numbers('RSol', CARTESIAN_AXES)
+        if not self._initialised:
+            self._initialise(measured)
+        else:
+            missed = isinstance(delay, float) and self._last_delay is not None and \
+                delay > self._last_delay
+            if self._gap or missed:
+                self._resync(measured)
+        self._gap = False
+        self._last_delay = delay if isinstance(delay, float) else None
+        self._drain(measured)
+        self._cycles += 1
+
+        if self._finishing is not None:
+            self._complete(self._finishing, measured)
+            self._finishing = None
+
+        handle = self._handle
+        if self._stopped:
+            want_r, want_p = self._cmd_r, self._cmd_p
+        else:
+            if handle is not None:
+                path_r, path_p, weave = handle.move.step()
+                self._nom_r, self._nom_p = path_r, path_p
+            else:
+                path_r, path_p, weave = self._nom_r, self._nom_p, None
+            if self._corr_pending:
+                self._slew_correction()
+            want_r = self._corr_r @ path_r
+            want_p = path_p + self._corr_p
+            if weave is not None:
+                want_p = want_p + weave
+            violation = step_violation(self.limits, self._cmd_r, self._cmd_p, want_r, want_p)
+            if violation is not None:
+                self._fault = f'refused: {violation}'
+                self._abort_move(self._fault, measured)
+                handle = None
+                want_r, want_p = self._cmd_r, self._cmd_p
+        if handle is not None:
+            handle.progress = handle.move.progress
+            handle.remaining_mm = handle.move.remaining_mm
+            handle.current_frame = measured
+            if handle.move.done:
+                self._finishing = handle     # completed on the next datagram, from measured RIst
+                self._handle = None
+        self._nominal_frame = rp_to_frame(self._nom_r, self._nom_p)
+
+        if self.mode == 'absolute':
+            if rsol is not None and rsol != self._start_key:
+                self._start_key = rsol
+                self._start_r, self._start_p = frame_to_rp(rsol)
+            elif rsol is None and self._start_key is None:
+                self._start_key = measured
+                self._start_r, self._start_p = frame_to_rp(measured)
+            correction = correction_between(self._start_r, self._start_p, want_r, want_p)
+        else:
+            correction = correction_between(self._cmd_r, self._cmd_p, want_r, want_p)
+        self._cmd_r, self._cmd_p = want_r, want_p
+        values = list(self._template)
+        for index, value in zip(self._korr_index, correction):
+            values[index] = value
+        if self._stop_index is not None:
+            values[self._stop_index] = int(self._stopped)
+        if self._dio_index is not None:
+            values[self._dio_index] = int(self.digital_outputs)
+        self._last_values = values
+        reply = self.format.format(tuple(values), datagram.ipoc)
+        self._last_reply = reply
+        self.snapshot = self._snapshot(datagram, measured)
+        return reply
+
+    def _resync(self, measured: tuple[float, ...]) -> None:
+        meas_r, meas_p = frame_to_rp(measured)
+        off_mm = float(np.linalg.norm(meas_p - self._cmd_p))
+        off_deg = rotation_angle_deg(self._cmd_r.T @ meas_r)
+        if off_mm > _RESYNC_TOLERANCE_MM or off_deg > _RESYNC_TOLERANCE_DEG:
+            # The robot is not where we left it (RSI restarted, moved by hand): start from it.
+            self._abort_move(f'robot pose jumped by {off_mm:.3f} mm / {off_deg:.3f} deg '
+                             'while the link was down', measured)
+            self._nom_r = self._corr_r.T @ meas_r
+            self._nom_p = meas_p - self._corr_p
+        self._cmd_r, self._cmd_p = meas_r, meas_p
+        self._resyncs += 1
+
+    def _complete(self, handle: MoveHandle, measured: tuple[float, ...]) -> None:
+        meas_r, meas_p = frame_to_rp(measured)
+        handle.position_error_mm = float(np.linalg.norm(meas_p - self._cmd_p))
+        handle.orientation_error_deg = rotation_angle_deg(self._cmd_r.T @ meas_r)
+        handle.progress = handle.move.progress
+        handle.remaining_mm = handle.move.remaining_mm
+        handle.current_frame = measured
+        if handle.move.cancelled:
+            self._finish(handle, False, 'cancelled', measured)
+        else:
+            self._finish(handle, True, '', measured)
+
+    def _snapshot(self, datagram: Datagram, measured: tuple[float, ...]) -> ControllerSnapshot:
+        delay = datagram.values.get('Delay.D')
+        rotvec = Rotation.from_matrix(self._corr_r).as_rotvec() if self._corr_pending or \
+            not np.array_equal(self._corr_r, np.eye(3)) else np.zeros(3)
+        return ControllerSnapshot(
+            ipoc=datagram.ipoc, robot_delay=int(delay) if isinstance(delay, float) else 0,
+            measured_frame=measured, commanded_frame=None,
+            moving=self._handle is not None or self._finishing is not None,
+            stopped=self._stopped,
+            correction_mm=tuple(float(v) for v in self._corr_p),
+            correction_rotvec_deg=tuple(float(v) for v in np.degrees(rotvec)),
+            fault=self._fault, cycles=self._cycles, duplicates=self._duplicates,
+            resyncs=self._resyncs, rejected_corrections=self._rejected)

@@ -1,0 +1,488 @@
+"""The robot side of KUKA RSI, simulated: what a KR C4 running RSI_MOVECORR does on the wire.
+
+:class:`RsiRobot` is the controller logic (no sockets): each cycle it formats
+``<Rob Type="KUKA">`` with the SEND elements of its RSI_EthernetConfig.xml
+(RIst, RSol, AIPos, ASPos, Delay, Digout, IPOC), takes at most one valid
+``<Sen>`` reply for that cycle's IPOC, and at the end of the cycle applies it:
+
+* a reply that is missing, has a wrong IPOC, cannot be parsed, or comes after
+  the next datagram went out is *late*: Delay D (late replies since RSI
+  started) counts it and each RECEIVE field falls back to its last value when
+  HOLDON=1, to 0 otherwise;
+* ``Timeout`` late cycles in a row stop RSI (KSS29002, as the controller does);
+* RKorr is applied with :func:`weld_rsi_bridge.protocol.apply_correction`:
+  ``#RELATIVE`` as an increment to the current pose, ``#ABSOLUTE`` as the
+  offset from the pose where RSI started (RSol);
+* correction limits, as a POSCORR object enforces them: the total offset from
+  the start (per axis, mm; rotation angle, deg) and the step in one cycle; a
+  correction beyond them stops RSI (no motion);
+* a non-zero ``Stop`` field ends RSI (an RSI STOP object).
+
+RIst is the integrated truth (ideal servo: the corrected pose is reached in
+the cycle it is commanded). RSol is the setpoint of the KRL interpolator,
+which under RSI_MOVECORR stays at the start pose. AIPos/ASPos come from
+:func:`inverse_kinematics` of a simple model of a KR3 R540.
+
+:class:`RsiRobotLoop` runs it over UDP on its own thread: real time (a datagram
+every cycle of wall clock, answered or not) or fast mode (the next datagram as
+soon as the reply is in, with a resend timeout that counts a lost reply late).
+
+Units: mm, deg, s; base frame.
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from weld_core.errors import WeldError
+from weld_core.frames import rotation_angle_deg, rotation_x, rotation_y, rotation_z
+from weld_rsi_bridge.errors import MalformedDatagram
+from weld_rsi_bridge.protocol import (CARTESIAN_AXES, JOINT_AXES, RsiConfig, apply_correction,
+                                      frame_to_rp, parse_datagram, rob_format, rp_to_frame)
+
+KSS29002 = 'KSS29002'
+
+
+class SimRobotError(WeldError):
+    """A configuration of the simulated controller is invalid."""
+
+
+# --- kinematic model -------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class KinematicModel:
+    """A simple model of a KUKA KR3 R540 (mm), for AIPos/ASPos only.
+
+    The chain (KUKA joint signs: A1 about -Z, A2 and A3 about +Y, A4 about -X,
+    A5 about +Y, A6 about -X; all zero = arm stretched forward along base X):
+    ``Rz(-A1) T(a1, 0, d1) Ry(A2) T(a2, 0, 0) Ry(A3) T(d4, 0, a3) Rx(-A4) Ry(A5)
+    Rx(-A6) T(d6, 0, 0)`` gives the flange; the TCP is ``tool_x_mm`` along the
+    flange X axis (the torch and wire along flange X). Lengths are the
+    datasheet's rounded values; cartesian motion never depends on them.
+
+    Attributes:
+        d1: A2 height above the base, mm.
+        a1: A2 offset from A1, mm.
+        a2: Upper arm, A2 to A3, mm.
+        a3: A4 axis offset above A3, mm.
+        d4: Forearm, A3 to the wrist centre, mm.
+        d6: Wrist centre to flange, mm.
+        tool_x_mm: Flange to TCP along flange X, mm.
+    """
+
+    d1: float = 345.0
+    a1: float = 20.0
+    a2: float = 260.0
+    a3: float = 20.0
+    d4: float = 260.0
+    d6: float = 75.0
+    tool_x_mm: float = 150.0
+
+
+def forward_kinematics(model: KinematicModel, joints_deg: tuple[float, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """TCP (rotation, position mm) in base of joint angles A1..A6 (deg)."""
+    a1, a2, a3, a4, a5, a6 = joints_deg
+    r03 = rotation_z(-a1) @ rotation_y(a2 + a3)
+    shoulder = rotation_z(-a1) @ np.array([model.a1, 0.0, model.d1])
+    elbow = shoulder + rotation_z(-a1) @ rotation_y(a2) @ np.array([model.a2, 0.0, 0.0])
+    wrist = elbow + r03 @ np.array([model.d4, 0.0, model.a3])
+    r06 = r03 @ rotation_x(-a4) @ rotation_y(a5) @ rotation_x(-a6)
+    tcp = wrist + r06 @ np.array([model.d6 + model.tool_x_mm, 0.0, 0.0])
+    return r06, tcp
+
+
+def inverse_kinematics(model: KinematicModel, rotation: np.ndarray,
+                       position_mm: np.ndarray) -> tuple[float, ...] | None:
+    """Joint angles A1..A6 (deg) of a TCP pose: elbow up, A5 >= 0; None when out of reach."""
+    x_axis = rotation[:, 0]
+    wrist = np.asarray(position_mm, dtype=float) - (model.d6 + model.tool_x_mm) * x_axis
+    a1 = -math.atan2(wrist[1], wrist[0])
+    r = math.hypot(wrist[0], wrist[1]) - model.a1
+    z = wrist[2] - model.d1
+    l3 = math.hypot(model.a3, model.d4)
+    phi = math.atan2(model.a3, model.d4)
+    cos_gamma = (r * r + z * z - model.a2 ** 2 - l3 ** 2) / (2.0 * model.a2 * l3)
+    if abs(cos_gamma) > 1.0:
+        return None
+    gamma = math.acos(cos_gamma)
+    alpha = math.atan2(z, r) + math.atan2(l3 * math.sin(gamma), model.a2 + l3 * math.cos(gamma))
+    a2 = -alpha
+    a3 = gamma + phi
+    r03 = rotation_z(math.degrees(-a1)) @ rotation_y(math.degrees(a2 + a3))
+    m = r03.T @ rotation
+    b = math.acos(max(-1.0, min(1.0, m[0, 0])))
+    if abs(math.sin(b)) < 1e-9:
+        a, c = 0.0, math.atan2(m[2, 1], m[1, 1])
+    else:
+        a, c = math.atan2(m[1, 0], -m[2, 0]), math.atan2(m[0, 1], m[0, 2])
+    return tuple(math.degrees(v) for v in (a1, a2, a3, -a, b, -c))
+
+
+# --- the controller --------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CorrectionLimits:
+    """POSCORR-like limits of the simulated controller.
+
+    Attributes:
+        max_offset_mm: Largest total offset from the RSI start on each of X, Y, Z, mm.
+        max_offset_deg: Largest total rotation from the RSI start, deg.
+        max_step_mm: Largest translation in one cycle, mm.
+        max_step_deg: Largest rotation in one cycle, deg.
+    """
+
+    max_offset_mm: float = 1000.0
+    max_offset_deg: float = 90.0
+    max_step_mm: float = 2.0
+    max_step_deg: float = 1.0
+
+
+class RsiRobot:
+    """The simulated controller's RSI logic, one cycle at a time (see the module docstring)."""
+
+    def __init__(self, config: RsiConfig, start_frame: tuple[float, ...], mode: str = 'relative',
+                 cycle_s: float = 0.004, timeout_cycles: int = 100,
+                 limits: CorrectionLimits | None = None, ipoc_start: int = 435413237,
+                 stop_key: str = 'Stop', model: KinematicModel | None = None):
+        """Set up the controller (RSI active, at ``start_frame``).
+
+        Args:
+            config: The RSI_EthernetConfig.xml (SEND: what to send; RECEIVE: HOLDON).
+            start_frame: TCP pose where RSI starts (X, Y, Z mm, A, B, C deg).
+            mode: ``relative`` or ``absolute`` (RSI_ON argument).
+            cycle_s: 0.004 (#IPO_FAST) or 0.012 (#IPO).
+            timeout_cycles: Late cycles in a row that stop RSI (RSI Timeout).
+            limits: Correction limits.
+            ipoc_start: First IPOC (it advances by the cycle in ms).
+            stop_key: RECEIVE field that stops RSI when non-zero.
+            model: Kinematic model for the joint values.
+
+        Raises:
+            SimRobotError: Bad mode, cycle or timeout, or RECEIVE without RKorr.
+        """
+        if mode not in ('relative', 'absolute'):
+            raise SimRobotError(f'correction mode {mode!r} must be relative or absolute')
+        if not 0.001 <= cycle_s <= 0.1:
+            raise SimRobotError(f'cycle {cycle_s} s must be within 0.001..0.1 s')
+        if timeout_cycles < 1:
+            raise SimRobotError(f'timeout {timeout_cycles} must be >= 1 cycle')
+        self.config = config
+        self.mode = mode
+        self.cycle_s = float(cycle_s)
+        self.cycle_ms = int(round(cycle_s * 1000))
+        self.timeout_cycles = int(timeout_cycles)
+        self.limits = limits or CorrectionLimits()
+        self.model = model or KinematicModel()
+        self.format = rob_format(config)
+        holdon = config.receive_holdon()
+        self._korr_keys = [f'RKorr.{a}' for a in CARTESIAN_AXES]
+        missing = [k for k in self._korr_keys if k not in holdon]
+        if missing:
+            raise SimRobotError(f'RECEIVE has no {", ".join(missing)}')
+        self._holdon = holdon
+        self.stop_key = stop_key if stop_key in holdon else None
+        self.ipoc = int(ipoc_start)
+        self.sim_time_s = 0.0
+        self.cycles = 0
+        self._reply: dict | None = None
+        self._last_fields: dict = {k: 0.0 for k in holdon}
+        self.rotation, self.position_mm = frame_to_rp(start_frame)
+        self.restart()
+
+    def restart(self) -> None:
+        """Start RSI again from the current pose (RSI_ON after a stop): Delay 0, no correction."""
+        self.start_rotation, self.start_position_mm = self.rotation.copy(), self.position_mm.copy()
+        self.start_frame = rp_to_frame(self.start_rotation, self.start_position_mm)
+        self.start_joints = inverse_kinematics(self.model, self.start_rotation,
+                                               self.start_position_mm) or (0.0,) * 6
+        self.joints = self.start_joints
+        self.frame = self.start_frame
+        self.delay = 0
+        self.late_in_row = 0
+        self.active = True
+        self.stop_reason = ''
+        self.digital_outputs = 0
+        self.out_of_reach = False
+        self._last_fields = {k: 0.0 for k in self._holdon}
+        self._last_absolute = (0.0,) * 6
+        self._reply = None
+
+    # --- one cycle -------------------------------------------------------------
+
+    def datagram(self) -> bytes:
+        """The ``<Rob>`` datagram of the current cycle."""
+        values = []
+        for key in self.format.keys:
+            element, _, axis = key.partition('.')
+            if element == 'RIst':
+                values.append(self.frame[CARTESIAN_AXES.index(axis)])
+            elif element == 'RSol':
+                values.append(self.start_frame[CARTESIAN_AXES.index(axis)])
+            elif element == 'AIPos':
+                values.append(self.joints[JOINT_AXES.index(axis)])
+            elif element == 'ASPos':
+                values.append(self.start_joints[JOINT_AXES.index(axis)])
+            elif element == 'Delay':
+                values.append(self.delay)
+            elif element == 'Digout' and axis[1:].isdigit():
+                values.append((self.digital_outputs >> (int(axis[1:]) - 1)) & 1)
+            else:
+                values.append(0)
+        return self.format.format(tuple(values), self.ipoc)
+
+    def offer_reply(self, data: bytes) -> str:
+        """Take a PC reply received during the current cycle.
+
+        Returns:
+            ``accepted``, ``wrong_ipoc``, ``malformed`` or ``duplicate`` (a second
+            reply in the same cycle is ignored).
+        """
+        try:
+            datagram = parse_datagram(data, 'Sen')
+            fields = {k: datagram.values[k] for k in self._holdon if k in datagram.values}
+            for key in self._korr_keys:
+                value = fields.get(key)
+                if not isinstance(value, float) or not math.isfinite(value):
+                    raise MalformedDatagram(f'{key} missing or not a number')
+        except MalformedDatagram:
+            return 'malformed'
+        if datagram.type != self.config.sentype:
+            return 'malformed'
+        if datagram.ipoc != self.ipoc:
+            return 'wrong_ipoc'
+        if self._reply is not None:
+            return 'duplicate'
+        self._reply = fields
+        return 'accepted'
+
+    def end_cycle(self) -> None:
+        """Close the cycle: apply the reply (or the late-cycle fallback), check limits, advance."""
+        if self.active:
+            reply = self._reply
+            if reply is None:
+                self.delay += 1
+                self.late_in_row += 1
+                fields = {k: (self._last_fields[k] if self._holdon[k] else 0.0)
+                          for k in self._holdon}
+            else:
+                self.late_in_row = 0
+                fields = {k: float(reply.get(k, self._last_fields[k])) for k in self._holdon}
+            self._last_fields = fields
+            if self.late_in_row >= self.timeout_cycles:
+                self._stop(f'{KSS29002}: {self.late_in_row} late RSI packets in a row '
+                           f'(Timeout {self.timeout_cycles})')
+            else:
+                if self.stop_key is not None and fields.get(self.stop_key):
+                    self._stop('stop signal received from the sensor')
+                else:
+                    dio = fields.get('DiO')
+                    if isinstance(dio, float):
+                        self.digital_outputs = int(dio)
+                    self._apply(tuple(fields[k] for k in self._korr_keys))
+        self._reply = None
+        self.ipoc += self.cycle_ms
+        self.cycles += 1
+        self.sim_time_s += self.cycle_s
+
+    def _stop(self, reason: str) -> None:
+        self.active = False
+        self.stop_reason = reason
+
+    def _apply(self, correction: tuple[float, ...]) -> None:
+        if self.mode == 'absolute':
+            new_r, new_p = apply_correction(self.start_rotation, self.start_position_mm, correction)
+        else:
+            new_r, new_p = apply_correction(self.rotation, self.position_mm, correction)
+        step_mm = float(np.linalg.norm(new_p - self.position_mm))
+        step_deg = rotation_angle_deg(new_r @ self.rotation.T)
+        offset = new_p - self.start_position_mm
+        offset_deg = rotation_angle_deg(new_r @ self.start_rotation.T)
+        lim = self.limits
+        if step_mm > lim.max_step_mm or step_deg > lim.max_step_deg:
+            self._stop(f'correction limit: step {step_mm:.4f} mm / {step_deg:.4f} deg in one cycle '
+                       f'(limits {lim.max_step_mm} mm / {lim.max_step_deg} deg)')
+            return
+        if np.any(np.abs(offset) > lim.max_offset_mm) or offset_deg > lim.max_offset_deg:
+            self._stop(f'correction limit: offset {np.round(offset, 3).tolist()} mm / '
+                       f'{offset_deg:.3f} deg from the RSI start (limits {lim.max_offset_mm} mm / '
+                       f'{lim.max_offset_deg} deg)')
+            return
+        if step_mm == 0.0 and step_deg == 0.0:
+            return
+        self.rotation, self.position_mm = new_r, new_p
+        self.frame = rp_to_frame(new_r, new_p)
+        joints = inverse_kinematics(self.model, new_r, new_p)
+        self.out_of_reach = joints is None
+        if joints is not None:
+            self.joints = joints
+
+
+# --- the UDP loop ----------------------------------------------------------------
+
+
+class RsiRobotLoop:
+    """Runs an :class:`RsiRobot` over UDP on its own thread.
+
+    Attributes:
+        robot: The controller logic.
+        replies, late_cycles, wrong_ipoc, malformed: Counters of what came back.
+        events: Messages for the node's log.
+    """
+
+    def __init__(self, robot: RsiRobot, pc_address: tuple[str, int], fast_mode: bool = False,
+                 fast_reply_timeout_s: float = 0.05, max_real_time_factor: float = 0.0,
+                 bind_address: tuple[str, int] = ('0.0.0.0', 0),
+                 on_cycle: Callable[[RsiRobot], None] | None = None):
+        """Open the socket (not yet running).
+
+        Args:
+            robot: The controller.
+            pc_address: (IP_NUMBER, PORT) of the PC, from the config.
+            fast_mode: Next datagram as soon as the reply is in (sim time runs free).
+            fast_reply_timeout_s: Fast mode: wall time to wait for a reply before
+                the cycle counts late and the next datagram goes out, s.
+            max_real_time_factor: Fast mode: cap of sim time / wall time (0: none).
+            bind_address: Local address of the controller's socket.
+            on_cycle: Called on the loop thread after every cycle (publishing).
+        """
+        self.robot = robot
+        self.pc_address = pc_address
+        self.fast_mode = fast_mode
+        self.fast_reply_timeout_s = float(fast_reply_timeout_s)
+        self.max_real_time_factor = float(max_real_time_factor)
+        self.on_cycle = on_cycle
+        self.replies = 0
+        self.late_cycles = 0
+        self.wrong_ipoc = 0
+        self.malformed = 0
+        self.events: list[str] = []
+        self._pause_until = 0.0
+        self._lock = threading.Lock()      # guards restart() against a cycle in progress
+        self._running = threading.Event()
+        self._socket = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._socket.bind(bind_address)
+        self._thread = threading.Thread(target=self._run, name='sim_rsi', daemon=True)
+
+    @property
+    def address(self) -> tuple[str, int]:
+        """Local (ip, port) the controller sends from."""
+        return self._socket.getsockname()
+
+    def start(self) -> None:
+        """Start cycling."""
+        self._running.set()
+        self._thread.start()
+
+    def stop(self) -> None:
+        """Stop the loop and close the socket."""
+        self._running.clear()
+        if self._thread.is_alive():
+            self._thread.join(timeout=2.0)
+        self._socket.close()
+
+    def pause(self, seconds: float) -> None:
+        """Lose every datagram for ``seconds`` of wall time (a network gap).
+
+        The controller keeps cycling: each unanswered cycle counts late and
+        falls back to HOLDON, as on a real cell whose cable is pulled.
+        """
+        self._pause_until = time.monotonic() + seconds
+
+    def restart(self) -> None:
+        """Restart RSI after a stop (like starting the RSI program again on the pendant)."""
+        with self._lock:
+            self.robot.restart()
+
+    def _collect(self, deadline: float, stop_on_reply: bool) -> bool:
+        """Read replies until ``deadline`` (monotonic); True if one was accepted."""
+        sock = self._socket
+        accepted = False
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return accepted
+            sock.settimeout(remaining)
+            try:
+                data, _ = sock.recvfrom(65536)
+            except TimeoutError:
+                return accepted
+            except OSError:
+                return accepted
+            status = self.robot.offer_reply(data)
+            if status == 'accepted':
+                accepted = True
+                self.replies += 1
+                if stop_on_reply:
+                    return True
+            elif status == 'wrong_ipoc':
+                self.wrong_ipoc += 1
+            elif status == 'malformed':
+                self.malformed += 1
+
+    def _drain_stale(self) -> None:
+        """Drop replies that arrived after their cycle ended (they are late)."""
+        sock = self._socket
+        sock.setblocking(False)
+        try:
+            while True:
+                data, _ = sock.recvfrom(65536)
+                if self.robot.offer_reply(data) == 'accepted':
+                    # Cannot be: the IPOC has moved on; offer_reply checks it.
+                    pass
+                self.wrong_ipoc += 1
+        except (BlockingIOError, OSError):
+            pass
+        finally:
+            sock.setblocking(True)
+
+    def _run(self) -> None:
+        robot = self.robot
+        next_send = time.monotonic()
+        wall_start = time.monotonic()
+        sim_start = robot.sim_time_s
+        while self._running.is_set():
+            if not robot.active:
+                time.sleep(0.002)
+                next_send = time.monotonic()
+                wall_start, sim_start = time.monotonic(), robot.sim_time_s
+                continue
+            with self._lock:
+                self._drain_stale()
+                # During a pause the datagram is lost on the way: the cycle runs, unanswered.
+                if time.monotonic() >= self._pause_until:
+                    try:
+                        self._socket.sendto(robot.datagram(), self.pc_address)
+                    except OSError as exc:
+                        self.events.append(f'send failed: {exc}')
+                if self.fast_mode:
+                    accepted = self._collect(time.monotonic() + self.fast_reply_timeout_s, True)
+                else:
+                    next_send += robot.cycle_s
+                    if next_send < time.monotonic() - robot.cycle_s:
+                        next_send = time.monotonic()      # a stall of the VM: no burst to catch up
+                    accepted = self._collect(next_send, False)
+                if not accepted:
+                    self.late_cycles += 1
+                was_active = robot.active
+                robot.end_cycle()
+                if was_active and not robot.active:
+                    self.events.append(f'RSI stopped: {robot.stop_reason}')
+            if self.on_cycle is not None:
+                try:
+                    self.on_cycle(robot)
+                except Exception as exc:  # noqa: BLE001 - publishing must not stop the controller
+                    self.events.append(f'on_cycle failed: {exc!r}')
+            if self.fast_mode and self.max_real_time_factor > 0:
+                ahead = (robot.sim_time_s - sim_start) / self.max_real_time_factor - \
+                    (time.monotonic() - wall_start)
+                if ahead > 0:
+                    time.sleep(ahead)
