@@ -1,0 +1,290 @@
+"""The welder: wire-touch input, arc on/off checks and bead deposition into the groove.
+
+Deposition (the one model of the simulator): while the arc is on, the wire
+melts at ``pi d^2 / 4 * wire_feed`` mm^3/s; times the deposition coefficient
+(the paper's a_H = 1.03) that volume goes into the groove where the TCP is.
+Along the seam it is spread over the bins the TCP crossed in the step (all into
+the current bin when the torch stands still), so a steady pass leaves a bead of
+cross-section ``area = pi d^2 / 4 * wire_feed / travel_speed * a_H``. Across
+the seam the metal of a step is spread over ``bead_width_mm`` around the TCP's
+lateral position and flows to the lowest part of the surface below it (a
+water-level fill of that window), which is how weaving widens a bead (the TCP
+itself weaves) and how the root gap and the groove's corners fill first.
+
+Touch: the welding wire is a segment from the contact tip to the wire tip
+(``stickout_mm`` along +X of the true tool frame); it touches when any point of
+it is in or on a surface (plates, backing, beads).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from weld_core.frames import Pose
+from weld_sim.errors import ArcRefusedError
+from weld_sim.scene import Scene
+from weld_sim.workpiece import DepositGrid, inside_solid, surface_height_mm, wall_height_mm
+
+PAPER_DEPOSITION_COEFFICIENT = 1.03
+
+
+@dataclass(frozen=True)
+class WelderSpec:
+    """Welder and wire settings.
+
+    Attributes:
+        wire_diameter_mm: Wire diameter, mm (paper 1.2).
+        stickout_mm: Contact tip to wire tip, mm.
+        deposition_coefficient: Deposited / melted volume (paper a_H 1.03).
+        bead_width_mm: Natural width of a bead without weaving, mm.
+        touch_tolerance_mm: A wire this close to a surface touches, mm.
+        arc_start_distance_mm: Arc-on is refused when the wire tip is farther
+            than this from the work, mm.
+        wire_feed_range_mm_s: Accepted wire feed speeds, mm/s.
+        current_range_a: Accepted currents, A.
+        voltage_range_v: Accepted voltages, V.
+    """
+
+    wire_diameter_mm: float = 1.2
+    stickout_mm: float = 15.0
+    deposition_coefficient: float = PAPER_DEPOSITION_COEFFICIENT
+    bead_width_mm: float = 6.0
+    touch_tolerance_mm: float = 0.05
+    arc_start_distance_mm: float = 8.0
+    wire_feed_range_mm_s: tuple[float, float] = (10.0, 400.0)
+    current_range_a: tuple[float, float] = (30.0, 450.0)
+    voltage_range_v: tuple[float, float] = (10.0, 45.0)
+
+    @property
+    def wire_area_mm2(self) -> float:
+        """Cross-section of the wire, mm^2."""
+        return math.pi * self.wire_diameter_mm ** 2 / 4.0
+
+
+def bead_area_mm2(wire_diameter_mm: float, wire_feed_mm_s: float, travel_speed_mm_s: float,
+                  deposition_coefficient: float = PAPER_DEPOSITION_COEFFICIENT) -> float:
+    """Cross-section of a bead laid at a steady travel speed, mm^2.
+
+    Args:
+        wire_diameter_mm: Wire diameter, mm.
+        wire_feed_mm_s: Wire feed speed, mm/s.
+        travel_speed_mm_s: Torch travel speed, mm/s (> 0).
+        deposition_coefficient: Deposited / melted volume.
+    """
+    if travel_speed_mm_s <= 0.0:
+        raise ValueError(f'travel_speed_mm_s={travel_speed_mm_s!r} must be > 0')
+    return (math.pi * wire_diameter_mm ** 2 / 4.0 * wire_feed_mm_s / travel_speed_mm_s
+            * deposition_coefficient)
+
+
+def water_fill(surface_mm: np.ndarray, area_mm2: float, dx_mm: float) -> float:
+    """Level whose area above a surface row equals a deposited area.
+
+    Args:
+        surface_mm: (n,) surface heights of the bins of the window, mm (finite).
+        area_mm2: Area to place, mm^2 (>= 0).
+        dx_mm: Bin width, mm.
+
+    Returns:
+        The level, mm.
+    """
+    s = np.sort(np.asarray(surface_mm, dtype=float))
+    n = np.arange(1, s.size + 1)
+    csum = np.cumsum(s)
+    # area needed to bring the k lowest bins up to the k-th height
+    needed = (n * s - csum) * dx_mm
+    k = int(np.searchsorted(needed, area_mm2, side='right'))   # bins under water
+    k = max(k, 1)
+    return float((area_mm2 / dx_mm + csum[k - 1]) / k)
+
+
+class WelderModel:
+    """Touch sensing and deposition over a scene, with one deposit grid per joint.
+
+    Args:
+        scene: The simulated scene.
+        spec: Welder settings.
+        wire_tip_offset_mm: True wire tip in the nominal tcp frame (TCP error), mm.
+    """
+
+    def __init__(self, scene: Scene, spec: WelderSpec | None = None,
+                 wire_tip_offset_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
+        self.scene = scene
+        self.spec = spec or WelderSpec()
+        self.wire_tip_offset_mm = np.asarray(wire_tip_offset_mm, dtype=float)
+        self.deposits = {j.sequence: DepositGrid.for_joint(j) for j in scene.joints}
+        self._last_tip: np.ndarray | None = None
+
+    # --- geometry ------------------------------------------------------------------
+
+    def wire_points_base_mm(self, tcp_pose: Pose, samples: int = 16) -> np.ndarray:
+        """Points along the wire from the contact tip to the wire tip in base, (n, 3) mm."""
+        tip = self.wire_tip_offset_mm
+        along = np.linspace(-self.spec.stickout_mm, 0.0, samples)
+        local = np.stack([tip[0] + along, np.full(samples, tip[1]), np.full(samples, tip[2])],
+                         axis=1)
+        return tcp_pose.transform_points(local)
+
+    def touching(self, tcp_pose: Pose) -> bool:
+        """Whether the wire touches any workpiece surface at a true TCP pose (base, mm)."""
+        pts = self.wire_points_base_mm(tcp_pose)
+        for joint in self.scene.joints:
+            local = joint.seam_pose.inverse().transform_points(pts)
+            if np.any(inside_solid(joint, self.deposits[joint.sequence], local,
+                                   self.spec.touch_tolerance_mm)):
+                return True
+        return bool(np.any(pts[:, 2] <= self.scene.table_z_mm + self.spec.touch_tolerance_mm))
+
+    def tip_distance_to_work_mm(self, tcp_pose: Pose) -> tuple[float, int | None]:
+        """Height of the wire tip above the surface below it (along {S} Z) and the joint.
+
+        Returns:
+            (distance mm, joint sequence) for the nearest joint under the tip,
+            or (inf, None) when the tip is over no joint.
+        """
+        tip = self.wire_points_base_mm(tcp_pose, 2)[-1]
+        best = (math.inf, None)
+        for joint in self.scene.joints:
+            p = joint.seam_pose.inverse().transform_points(tip[None])[0]
+            h = surface_height_mm(joint, self.deposits[joint.sequence], p[0:1], p[1:2])[0]
+            if np.isfinite(h) and abs(p[2] - h) < abs(best[0]):
+                best = (float(p[2] - h), joint.sequence)
+        return best
+
+    # --- arc -------------------------------------------------------------------------
+
+    def check_arc_on(self, tcp_pose: Pose, wire_feed_mm_s: float, current_a: float,
+                     voltage_v: float) -> int:
+        """Check that an arc may be struck; return the joint under the wire.
+
+        Raises:
+            ArcRefusedError: Parameters outside the welder's ranges or the wire
+                not at the work (the reason is in the message).
+        """
+        s = self.spec
+        for name, value, (low, high), unit in (
+                ('wire feed speed', wire_feed_mm_s, s.wire_feed_range_mm_s, 'mm/s'),
+                ('current', current_a, s.current_range_a, 'A'),
+                ('voltage', voltage_v, s.voltage_range_v, 'V')):
+            if not (math.isfinite(value) and low <= value <= high):
+                raise ArcRefusedError(f'{name} {value:g} {unit} is outside [{low:g}, {high:g}]')
+        distance, sequence = self.tip_distance_to_work_mm(tcp_pose)
+        if sequence is None:
+            raise ArcRefusedError('the wire is not over any workpiece')
+        if distance > s.arc_start_distance_mm:
+            raise ArcRefusedError(f'the wire tip is {distance:.1f} mm above the work '
+                                  f'(limit {s.arc_start_distance_mm:g} mm)')
+        if distance < -s.stickout_mm:
+            raise ArcRefusedError(f'the wire tip is {-distance:.1f} mm inside the work')
+        return sequence
+
+    def reset_path(self) -> None:
+        """Forget the previous TCP position (call on arc-on, so no bead bridges two passes)."""
+        self._last_tip = None
+
+    def deposit_step(self, tcp_pose: Pose, wire_feed_mm_s: float, dt_s: float) -> int | None:
+        """Deposit the metal melted in one step while the arc is on.
+
+        Args:
+            tcp_pose: True TCP pose at the end of the step (base, mm).
+            wire_feed_mm_s: Wire feed speed, mm/s.
+            dt_s: Step duration, s.
+
+        Returns:
+            The sequence of the joint that received metal, or None (the wire is
+            over no joint's groove: the metal is lost, like spatter).
+        """
+        tip = self.wire_points_base_mm(tcp_pose, 2)[-1]
+        previous = tip if self._last_tip is None else self._last_tip
+        self._last_tip = tip
+        volume = self.spec.wire_area_mm2 * wire_feed_mm_s * dt_s * \
+            self.spec.deposition_coefficient
+        if volume <= 0.0:
+            return None
+        for joint in self.scene.joints:
+            inv = joint.seam_pose.inverse()
+            p0, p1 = inv.transform_points(np.stack([previous, tip]))
+            if not (-joint.plate_width_mm <= p1[0] <= joint.plate_width_mm
+                    and 0.0 <= p1[1] <= joint.groove.length_mm):
+                continue
+            self.deposit_volume(joint.sequence, p0[1], p1[1], p1[0], volume)
+            return joint.sequence
+        return None
+
+    def deposit_volume(self, sequence: int, y_from_mm: float, y_to_mm: float,
+                       x_center_mm: float, volume_mm3: float) -> None:
+        """Put a volume of metal along a stretch of seam around a lateral position.
+
+        Args:
+            sequence: Joint sequence number.
+            y_from_mm: Start of the stretch along the seam, mm.
+            y_to_mm: End of the stretch, mm.
+            x_center_mm: Lateral position of the arc in {S}, mm.
+            volume_mm3: Deposited volume, mm^3.
+        """
+        joint = self.scene.joint(sequence)
+        grid = self.deposits[sequence]
+        lo, hi = sorted((float(y_from_mm), float(y_to_mm)))
+        lo, hi = max(lo, 0.0), min(hi, joint.groove.length_mm)
+        ny = grid.top_mm.shape[0]
+        if hi - lo < 1e-9:
+            bins = np.array([int(grid.y_index(hi))])
+            weights = np.ones(1)
+        else:
+            first, last = int(grid.y_index(lo)), int(grid.y_index(hi))
+            bins = np.arange(first, min(last, ny - 1) + 1)
+            starts = np.maximum(bins * grid.dy_mm, lo)
+            ends = np.minimum((bins + 1) * grid.dy_mm, hi)
+            weights = np.clip(ends - starts, 0.0, None)
+            if weights.sum() <= 0.0:
+                weights = np.ones(bins.size)
+            weights = weights / weights.sum()
+        x = grid.x_mm
+        window = np.abs(x - x_center_mm) <= self.spec.bead_width_mm / 2.0
+        if not np.any(window):
+            window[np.argmin(np.abs(x - x_center_mm))] = True
+        for b, w in zip(bins, weights):
+            area = volume_mm3 * w / grid.dy_mm
+            y = (b + 0.5) * grid.dy_mm
+            walls = wall_height_mm(joint, x[window], np.full(int(window.sum()), y))
+            row = grid.top_mm[b, window]
+            surface = np.where(np.isfinite(row), np.fmax(walls, row), walls)
+            level = water_fill(surface, area, grid.dx_mm)
+            wet = surface < level
+            new_row = grid.top_mm[b].copy()
+            idx = np.flatnonzero(window)[wet]
+            new_row[idx] = level
+            grid.top_mm[b] = new_row
+            grid.area_mm2[b] += area
+        grid.revision += 1
+
+    # --- truth ------------------------------------------------------------------------
+
+    def fill_summary(self) -> list[dict]:
+        """Per joint: deposited area (mean, min, max over the seam), fill level and fraction.
+
+        Returns:
+            JSON-ready dicts, mm and mm^2.
+        """
+        out = []
+        for joint in self.scene.joints:
+            grid = self.deposits[joint.sequence]
+            area = grid.area_mm2
+            centre = np.argmin(np.abs(grid.x_mm))
+            level = grid.top_mm[:, centre]
+            groove_area = joint.groove.area_mm2()
+            out.append({
+                'sequence': joint.sequence,
+                'deposited_area_mm2_mean': float(area.mean()),
+                'deposited_area_mm2_min': float(area.min()),
+                'deposited_area_mm2_max': float(area.max()),
+                'fill_fraction_mean': float(area.mean() / groove_area) if groove_area else 0.0,
+                'fill_height_mm_centre_mean': (float(np.nanmean(level))
+                                               if np.any(np.isfinite(level)) else None),
+                'deposited_length_mm': float((area > 0).sum() * grid.dy_mm),
+                'revision': grid.revision,
+            })
+        return out
