@@ -18,7 +18,7 @@ INTERFACE_SOURCES := $(sort $(wildcard weld_interfaces/msg/*.msg weld_interfaces
                      tools/build_interfaces.sh
 PACKAGE_SOURCES   := setup.py setup.cfg package.xml pyproject.toml resource/weld_automation
 
-.PHONY: demo test setup interfaces requirements clean
+.PHONY: demo test setup interfaces colcon requirements clean
 
 demo: setup
 	$(VENV)/bin/weld demo
@@ -47,6 +47,13 @@ $(STAMPS)/package: $(STAMPS)/requirements $(PACKAGE_SOURCES)
 	$(PY) -m pip install --no-input --no-deps --no-build-isolation \
 	    --config-settings editable_mode=compat -e .
 	@touch $@
+
+# A ROS-style colcon build of both packages into build/ install/ log/ (for
+# `source install/setup.bash`; not needed by demo or test). On a full ROS
+# install use plain `colcon build` in the repository root instead.
+colcon: $(STAMPS)/requirements
+	AMENT_PREFIX_PATH=$(abspath $(VENV)) CMAKE_PREFIX_PATH=$(abspath $(VENV)) \
+	PATH=$(abspath $(VENV))/bin:$$PATH $(VENV)/bin/colcon build --cmake-args -DBUILD_TESTING=OFF
 
 # Regenerate the pins from the working venv (after installing something new).
 requirements: | $(PY)

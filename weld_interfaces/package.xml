@@ -18,8 +18,6 @@
 
   <exec_depend>rosidl_default_runtime</exec_depend>
 
-  <test_depend>ament_lint_auto</test_depend>
-
   <member_of_group>rosidl_interface_packages</member_of_group>
 
   <export>
