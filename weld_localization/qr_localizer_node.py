@@ -1,0 +1,273 @@
+"""Node ``qr_localizer``: joint poses in base from the eye-in-hand camera's fiducials.
+
+Subscribes ``/camera/image_raw`` and ``/camera/camera_info`` (SENSOR_QOS) and
+``/rsi/tcp_pose`` (PoseStamped, base; buffered so the pose at an image's stamp is
+interpolated). Serves ``/localization/localize`` (weld_interfaces/srv/Localize):
+it waits up to the request's timeout for an image that arrives after the call,
+else uses the latest image (the TCP pose is looked up at that image's stamp, so
+an older image is still consistent), and returns every joint ordered by
+sequence number. Publishes ``/localization/joints`` (JointLocationArray,
+LATCHED_QOS) and ``/localization/debug_image`` (the detections drawn).
+
+The service runs in a reentrant callback group on a MultiThreadedExecutor, so
+images and poses keep arriving while it waits or computes.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import cv2
+import numpy as np
+from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import (FloatingPointRange, ParameterDescriptor, ParameterType,
+                                SetParametersResult)
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo, Image
+from weld_interfaces.msg import JointLocationArray
+from weld_interfaces.srv import Localize
+
+from weld_core.conversions import (ConversionError, array_to_image, camera_info_to_intrinsics,
+                                   image_to_array, msg_to_pose, stamp_to_seconds)
+from weld_core.errors import WeldError
+from weld_core.frames import Pose
+from weld_core.node_runner import run_node
+from weld_core.qos import LATCHED_QOS, SENSOR_QOS, STATE_QOS
+from weld_localization.conversions import joints_to_array
+from weld_localization.errors import NoMarkerError
+from weld_localization.fiducials import detect_aruco_markers, detect_qr_codes, to_gray
+from weld_localization.hand_eye import read_hand_eye
+from weld_localization.localization import LocalizationSettings, PoseBuffer, localize_markers
+
+_MARKER_TYPES = ('qr', 'aruco', 'both')
+
+
+def _float_range(low: float, high: float) -> list[FloatingPointRange]:
+    return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
+
+
+class QrLocalizerNode(Node):
+    """Locates the joints' fiducial markers in base on request."""
+
+    def __init__(self, **kwargs) -> None:
+        """Create the node; ``kwargs`` go to :class:`rclpy.node.Node` (context, overrides)."""
+        super().__init__('qr_localizer', **kwargs)
+        self.declare_parameter('marker_size_mm', 60.1, ParameterDescriptor(
+            description='Edge of the dark marker symbol (no quiet zone), mm',
+            floating_point_range=_float_range(5.0, 500.0)))
+        self.declare_parameter('marker_type', 'qr', ParameterDescriptor(
+            description='Fiducials to look for: qr, aruco (aruco_dictionary; AprilTag too) '
+                        'or both'))
+        self.declare_parameter('aruco_dictionary', 'DICT_4X4_50', ParameterDescriptor(
+            description='OpenCV dictionary of ArUco/AprilTag markers; the id is the sequence'))
+        self.declare_parameter('qr_detector', 'auto', ParameterDescriptor(
+            description='QR detector: classic, aruco or auto (both, merged)'))
+        self.declare_parameter('hand_eye_file', '', ParameterDescriptor(
+            description='Hand-eye YAML (weld calibrate hand-eye); empty: use hand_eye_kuka',
+            read_only=True))
+        self.declare_parameter('hand_eye_kuka', [0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                               ParameterDescriptor(
+            description='gHe, camera in the TCP frame: X Y Z (mm) A B C (deg), when no file',
+            read_only=True, type=ParameterType.PARAMETER_DOUBLE_ARRAY))
+        self.declare_parameter('max_obliquity_deg', 60.0, ParameterDescriptor(
+            description='Largest angle between view ray and marker normal, deg',
+            floating_point_range=_float_range(1.0, 89.0)))
+        self.declare_parameter('max_reprojection_error_px', 3.0, ParameterDescriptor(
+            description='Largest RMS reprojection error of a marker, px',
+            floating_point_range=_float_range(0.01, 100.0)))
+        self.declare_parameter('ambiguity_ratio', 1.5, ParameterDescriptor(
+            description='Error ratio above which the better planar solution is taken outright',
+            floating_point_range=_float_range(1.0, 100.0)))
+        self.declare_parameter('expected_normal_base', [0.0, 0.0, 1.0], ParameterDescriptor(
+            description='Prior plate normal in base for ambiguous poses (zeros: no prior)',
+            type=ParameterType.PARAMETER_DOUBLE_ARRAY))
+        self.declare_parameter('pose_tolerance_s', 0.1, ParameterDescriptor(
+            description='How far an image stamp may lie outside the buffered TCP poses, s',
+            floating_point_range=_float_range(0.0, 10.0)))
+        self.declare_parameter('default_timeout_s', 2.0, ParameterDescriptor(
+            description='Wait for a fresh image when the request gives 0, s',
+            floating_point_range=_float_range(0.0, 60.0)))
+        self.add_on_set_parameters_callback(self._check_parameters)
+
+        self._hand_eye = self._load_hand_eye()
+        self._lock = threading.Condition()
+        self._image: Image | None = None
+        self._image_count = 0
+        self._camera: tuple[np.ndarray, np.ndarray] | None = None
+        self._poses = PoseBuffer(capacity=5000)
+
+        sensors = MutuallyExclusiveCallbackGroup()
+        self.create_subscription(Image, '/camera/image_raw', self._on_image, SENSOR_QOS,
+                                 callback_group=sensors)
+        self.create_subscription(CameraInfo, '/camera/camera_info', self._on_camera_info,
+                                 SENSOR_QOS, callback_group=sensors)
+        self.create_subscription(PoseStamped, '/rsi/tcp_pose', self._on_pose, STATE_QOS,
+                                 callback_group=sensors)
+        self._joints_pub = self.create_publisher(JointLocationArray, '/localization/joints',
+                                                 LATCHED_QOS)
+        self._debug_pub = self.create_publisher(Image, '/localization/debug_image', SENSOR_QOS)
+        self.create_service(Localize, '/localization/localize', self._on_localize,
+                            callback_group=ReentrantCallbackGroup())
+        x, y, z, a, b, c = self._hand_eye.to_kuka()
+        self.get_logger().info(f'qr_localizer ready; gHe X {x:.1f} Y {y:.1f} Z {z:.1f} mm '
+                               f'A {a:.2f} B {b:.2f} C {c:.2f} deg')
+
+    # --- parameters ---------------------------------------------------------------
+
+    def _check_parameters(self, parameters) -> SetParametersResult:
+        for p in parameters:
+            if p.name == 'marker_type' and p.value not in _MARKER_TYPES:
+                return SetParametersResult(successful=False,
+                                           reason=f'marker_type must be one of {_MARKER_TYPES}')
+            if p.name == 'qr_detector' and p.value not in ('classic', 'aruco', 'auto'):
+                return SetParametersResult(successful=False,
+                                           reason='qr_detector must be classic, aruco or auto')
+            if p.name == 'aruco_dictionary' and not hasattr(
+                    cv2.aruco, p.value.upper() if p.value.upper().startswith('DICT_')
+                    else 'DICT_' + p.value.upper()):
+                return SetParametersResult(successful=False,
+                                           reason=f'unknown ArUco dictionary {p.value!r}')
+            if p.name == 'expected_normal_base' and len(p.value) != 3:
+                return SetParametersResult(successful=False,
+                                           reason='expected_normal_base needs 3 values')
+        return SetParametersResult(successful=True)
+
+    def _load_hand_eye(self) -> Pose:
+        path = self.get_parameter('hand_eye_file').value
+        if path:
+            pose = read_hand_eye(path)   # a bad file stops the node at start with its reason
+            self.get_logger().info(f'hand-eye from {path}')
+            return pose
+        values = list(self.get_parameter('hand_eye_kuka').value)
+        if len(values) != 6:
+            raise WeldError(f'hand_eye_kuka needs 6 values X Y Z A B C, got {len(values)}')
+        if not any(values):
+            self.get_logger().warn('no hand_eye_file and hand_eye_kuka all zero: camera at TCP')
+        return Pose.from_kuka(*values)
+
+    def _settings(self) -> LocalizationSettings:
+        normal = list(self.get_parameter('expected_normal_base').value)
+        return LocalizationSettings(
+            marker_size_mm=self.get_parameter('marker_size_mm').value,
+            max_obliquity_deg=self.get_parameter('max_obliquity_deg').value,
+            max_reprojection_error_px=self.get_parameter('max_reprojection_error_px').value,
+            ambiguity_ratio=self.get_parameter('ambiguity_ratio').value,
+            expected_normal_base=tuple(normal) if any(normal) else None)
+
+    # --- inputs -------------------------------------------------------------------
+
+    def _on_image(self, msg: Image) -> None:
+        with self._lock:
+            self._image = msg
+            self._image_count += 1
+            self._lock.notify_all()
+
+    def _on_camera_info(self, msg: CameraInfo) -> None:
+        try:
+            k, d, _ = camera_info_to_intrinsics(msg)
+        except ConversionError as exc:
+            self.get_logger().warn(f'camera_info ignored: {exc}', throttle_duration_sec=5.0)
+            return
+        with self._lock:
+            self._camera = (k, d)
+
+    def _on_pose(self, msg: PoseStamped) -> None:
+        try:
+            pose = msg_to_pose(msg.pose)
+        except ConversionError as exc:
+            self.get_logger().warn(f'tcp pose ignored: {exc}', throttle_duration_sec=5.0)
+            return
+        with self._lock:
+            self._poses.add(stamp_to_seconds(msg.header.stamp), pose)
+
+    # --- service ------------------------------------------------------------------
+
+    def _on_localize(self, request: Localize.Request,
+                     response: Localize.Response) -> Localize.Response:
+        timeout = request.timeout if request.timeout > 0 else \
+            self.get_parameter('default_timeout_s').value
+        with self._lock:
+            seen = self._image_count
+            deadline = time.monotonic() + timeout
+            while self._image_count == seen and self.context.ok():
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    break
+                self._lock.wait(min(remaining, 0.1))
+            image, camera = self._image, self._camera
+            fresh = self._image_count != seen
+        if image is None:
+            response.success = False
+            response.message = f'no image on /camera/image_raw within {timeout:g} s'
+            return self._fail(response)
+        if camera is None:
+            response.success = False
+            response.message = 'no valid /camera/camera_info received'
+            return self._fail(response)
+        try:
+            joints, drawn = self._localize(image, camera)
+        except WeldError as exc:
+            response.success = False
+            response.message = str(exc)
+            return self._fail(response)
+        stamp = image.header.stamp
+        array = joints_to_array(joints, stamp)
+        response.success = True
+        response.joints = array.joints
+        response.message = (f'{len(joints)} joint(s): sequence '
+                            f'{[j.sequence_number for j in joints]}'
+                            + ('' if fresh else ' (from the latest image, none arrived after '
+                               'the request)'))
+        self._joints_pub.publish(array)
+        self._debug_pub.publish(array_to_image(drawn, stamp, image.header.frame_id or 'camera'))
+        self.get_logger().info(response.message)
+        return response
+
+    def _fail(self, response: Localize.Response) -> Localize.Response:
+        self.get_logger().error(f'localize failed: {response.message}')
+        return response
+
+    def _localize(self, image_msg: Image, camera: tuple[np.ndarray, np.ndarray]):
+        k, d = camera
+        gray = to_gray(image_to_array(image_msg))
+        marker_type = self.get_parameter('marker_type').value
+        markers, rejected = [], []
+        if marker_type in ('qr', 'both'):
+            found = detect_qr_codes(gray, detector=self.get_parameter('qr_detector').value)
+            markers += found.markers
+            rejected += found.rejected
+        if marker_type in ('aruco', 'both'):
+            found = detect_aruco_markers(gray, self.get_parameter('aruco_dictionary').value)
+            markers += found.markers
+            rejected += found.rejected
+        for reason in rejected:
+            self.get_logger().warn(f'marker ignored: {reason}')
+        if not markers:
+            raise NoMarkerError('no joint marker in view' +
+                                (f' ({"; ".join(rejected)})' if rejected else ''))
+        with self._lock:
+            tcp = self._poses.pose_at(stamp_to_seconds(image_msg.header.stamp),
+                                      self.get_parameter('pose_tolerance_s').value)
+        joints = localize_markers(markers, k, d, tcp, self._hand_eye, self._settings())
+        drawn = cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR)
+        for joint in joints:
+            corners = joint.corners_px.reshape(-1, 1, 2).astype(np.int32)
+            cv2.polylines(drawn, [corners], True, (0, 255, 0), 2)
+            pose = joint.joint_in_camera.to_matrix()
+            cv2.drawFrameAxes(drawn, k, d, cv2.Rodrigues(pose[:3, :3])[0], pose[:3, 3],
+                              joint.marker_size_mm * 0.5, 3)
+            u, v = joint.corners_px[0]
+            cv2.putText(drawn, f'{joint.sequence_number} {joint.name}', (int(u), int(v) - 10),
+                        cv2.FONT_HERSHEY_SIMPLEX, 1.0, (0, 0, 255), 2)
+        return joints, drawn
+
+
+def main(args: list[str] | None = None) -> None:
+    """Run the qr_localizer node."""
+    run_node(QrLocalizerNode, args, multi_threaded=True)
+
+
+if __name__ == '__main__':
+    main()

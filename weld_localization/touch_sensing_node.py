@@ -1,0 +1,247 @@
+"""Node ``touch_sensing``: the paper's Algorithm 1 as the action ``/touch_sensing/touch_sense``.
+
+The goal's start pose is the initial torch pose above the marker origin. The
+joint frame's orientation is recovered from it and the torch angles relative
+to {W} (parameters ``torch_a_deg``/``torch_b_deg``/``torch_c_deg``, the same as
+:class:`weld_localization.torch_pose.TorchPoseParameters`), so every step moves
+along X and Z of {W} with the torch orientation unchanged.
+
+The robot moves only through the RSI bridge's action ``/rsi/move_linear``; the
+touch input is ``/welder/state`` (``touching``), read after each move from a
+state message that arrived after the move ended. The action's execute callback
+waits on the bridge, so the node spins on a MultiThreadedExecutor with a
+reentrant callback group.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import fields
+
+import numpy as np
+from geometry_msgs.msg import Point, PoseStamped
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rclpy.action import ActionClient, ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.node import Node
+from weld_interfaces.action import MoveLinear, TouchSense
+from weld_interfaces.msg import WelderState
+
+from weld_core.conversions import ConversionError, msg_to_pose, pose_to_stamped
+from weld_core.errors import ConfigError, WeldError
+from weld_core.frames import Pose, kuka_abc_to_matrix, matrix_to_kuka_abc
+from weld_core.node_runner import run_node
+from weld_core.qos import STATE_QOS
+from weld_core.units import MM_PER_M
+from weld_localization.errors import TouchSensingError
+from weld_localization.touch_sensing import TouchSearch, TouchSensingParameters
+
+_DESCRIPTIONS = {
+    'step_down_mm': 'Descent per probe step along -Z of the joint frame, mm',
+    'lateral_step_mm': 'Lateral move along -X of the joint frame after each touch, mm',
+    'retract_mm': 'Lift after a touch before the lateral move, mm',
+    'threshold_mm': 'Touch height difference meaning "in the groove", mm',
+    'threshold_tilted_mm': 'The same for a plate with |B| above tilt_limit_deg, mm',
+    'tilt_limit_deg': '|B| of the plate above which the tilted threshold applies, deg',
+    'max_descent_mm': 'Maximum descent of one probe, mm',
+    'max_lateral_mm': 'Maximum total lateral travel, mm',
+    'max_touches': 'Maximum number of touches',
+    'final_retract_mm': 'Lift after the groove is found, mm',
+}
+
+
+class TouchSensingNode(Node):
+    """Finds the groove with the welding wire."""
+
+    def __init__(self, **kwargs) -> None:
+        """Create the node; ``kwargs`` go to :class:`rclpy.node.Node` (context, overrides)."""
+        super().__init__('touch_sensing', **kwargs)
+        for f in fields(TouchSensingParameters):
+            default = f.default
+            if isinstance(default, int):
+                self.declare_parameter(f.name, default, ParameterDescriptor(
+                    description=_DESCRIPTIONS[f.name],
+                    integer_range=[IntegerRange(from_value=2, to_value=1000, step=1)]))
+            else:
+                self.declare_parameter(f.name, float(default), ParameterDescriptor(
+                    description=_DESCRIPTIONS[f.name],
+                    floating_point_range=[FloatingPointRange(from_value=0.0, to_value=500.0,
+                                                             step=0.0)]))
+        for axis, default in (('a', 90.0), ('b', 80.0), ('c', 0.0)):
+            self.declare_parameter(f'torch_{axis}_deg', default, ParameterDescriptor(
+                description=f'KUKA {axis.upper()} of the torch relative to the joint frame, deg',
+                floating_point_range=[FloatingPointRange(from_value=-180.0, to_value=180.0,
+                                                         step=0.0)]))
+        self.declare_parameter('speed_mm_s', 10.0, ParameterDescriptor(
+            description='Cruise speed of the probing moves, mm/s',
+            floating_point_range=[FloatingPointRange(from_value=0.1, to_value=250.0, step=0.0)]))
+        self.declare_parameter('acceleration_mm_s2', 200.0, ParameterDescriptor(
+            description='Acceleration of the probing moves, mm/s^2',
+            floating_point_range=[FloatingPointRange(from_value=1.0, to_value=5000.0,
+                                                     step=0.0)]))
+        self.declare_parameter('move_timeout_s', 60.0, ParameterDescriptor(
+            description='Longest wait for one move of the bridge, s',
+            floating_point_range=[FloatingPointRange(from_value=0.1, to_value=600.0, step=0.0)]))
+        self.declare_parameter('touch_timeout_s', 2.0, ParameterDescriptor(
+            description='Longest wait for a welder state after a move, s',
+            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=60.0,
+                                                     step=0.0)]))
+        self.add_on_set_parameters_callback(self._check_parameters)
+        self._search_parameters()  # fail at start on an inconsistent set
+
+        self._group = ReentrantCallbackGroup()
+        self._state_lock = threading.Condition()
+        self._touching: bool | None = None
+        self._state_count = 0
+        self.create_subscription(WelderState, '/welder/state', self._on_welder, STATE_QOS,
+                                 callback_group=self._group)
+        self._move = ActionClient(self, MoveLinear, '/rsi/move_linear',
+                                  callback_group=self._group)
+        self._busy = threading.Lock()
+        self._server = ActionServer(self, TouchSense, '/touch_sensing/touch_sense',
+                                    execute_callback=self._execute,
+                                    goal_callback=self._on_goal,
+                                    cancel_callback=lambda _: CancelResponse.ACCEPT,
+                                    callback_group=self._group)
+
+    # --- parameters ---------------------------------------------------------------
+
+    def _search_parameters(self, overrides: dict | None = None) -> TouchSensingParameters:
+        values = {f.name: self.get_parameter(f.name).value for f in fields(TouchSensingParameters)}
+        values.update(overrides or {})
+        return TouchSensingParameters.from_dict(values)
+
+    def _check_parameters(self, parameters) -> SetParametersResult:
+        names = {f.name for f in fields(TouchSensingParameters)}
+        overrides = {p.name: p.value for p in parameters if p.name in names}
+        if overrides:
+            try:
+                self._search_parameters(overrides)
+            except ConfigError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    # --- inputs -------------------------------------------------------------------
+
+    def _on_welder(self, msg: WelderState) -> None:
+        with self._state_lock:
+            self._touching = bool(msg.touching)
+            self._state_count += 1
+            self._state_lock.notify_all()
+
+    def _touch_after(self, count: int) -> bool:
+        """The touch input from a state message newer than ``count``."""
+        deadline = time.monotonic() + self.get_parameter('touch_timeout_s').value
+        with self._state_lock:
+            while self._state_count <= count:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    raise TouchSensingError('no /welder/state received: is the welder up?')
+                self._state_lock.wait(min(remaining, 0.05))
+            return bool(self._touching)
+
+    # --- action -------------------------------------------------------------------
+
+    def _on_goal(self, _goal) -> GoalResponse:
+        if self._busy.locked():
+            self.get_logger().warn('touch sensing already running: goal rejected')
+            return GoalResponse.REJECT
+        return GoalResponse.ACCEPT
+
+    def _wait(self, future, timeout_s: float, what: str):
+        done = threading.Event()
+        future.add_done_callback(lambda _: done.set())
+        if not done.wait(timeout_s):
+            raise TouchSensingError(f'{what} timed out after {timeout_s:g} s')
+        return future.result()
+
+    def _move_to(self, target: Pose) -> Pose:
+        """One linear move through the bridge; returns the final TCP pose (mm)."""
+        if not self._move.wait_for_server(timeout_sec=5.0):
+            raise TouchSensingError('the RSI bridge action /rsi/move_linear is not available')
+        goal = MoveLinear.Goal(target=pose_to_stamped(target, 'base',
+                                                      self.get_clock().now().to_msg()),
+                               speed=self.get_parameter('speed_mm_s').value / MM_PER_M,
+                               acceleration=self.get_parameter('acceleration_mm_s2').value
+                               / MM_PER_M)
+        timeout = self.get_parameter('move_timeout_s').value
+        handle = self._wait(self._move.send_goal_async(goal), 5.0, 'sending the move goal')
+        if not handle.accepted:
+            raise TouchSensingError('the RSI bridge rejected the move')
+        self._goal_handle = handle
+        result = self._wait(handle.get_result_async(), timeout, 'the move').result
+        self._goal_handle = None
+        if not result.success:
+            raise TouchSensingError(f'move failed: {result.message}')
+        try:
+            return msg_to_pose(result.final_pose.pose)
+        except ConversionError:
+            return target
+
+    def _execute(self, goal_handle) -> TouchSense.Result:
+        result = TouchSense.Result()
+        with self._busy:
+            try:
+                self._run(goal_handle, result)
+            except WeldError as exc:
+                result.success = False
+                result.message = str(exc)
+            if goal_handle.is_cancel_requested:
+                goal_handle.canceled()
+                result.message = result.message or 'canceled'
+                result.success = False
+            elif result.success:
+                goal_handle.succeed()
+            else:
+                goal_handle.abort()
+        log = self.get_logger().info if result.success else self.get_logger().error
+        log(f'touch sensing: {result.message}')
+        return result
+
+    def _run(self, goal_handle, result: TouchSense.Result) -> None:
+        start = msg_to_pose(goal_handle.request.start_pose)
+        torch = kuka_abc_to_matrix(self.get_parameter('torch_a_deg').value,
+                                   self.get_parameter('torch_b_deg').value,
+                                   self.get_parameter('torch_c_deg').value)
+        joint_rotation = start.rotation @ torch.T      # bRw = bRg . (wRg)^T
+        plate_b_deg = matrix_to_kuka_abc(joint_rotation)[1]
+        search = TouchSearch(self._search_parameters(), plate_b_deg)
+        with self._state_lock:
+            count = self._state_count
+        search.start(self._touch_after(max(count - 1, 0)))
+        feedback = TouchSense.Feedback()
+        while (move := search.next_move()) is not None:
+            if goal_handle.is_cancel_requested:
+                raise TouchSensingError('canceled')
+            target = Pose(start.position_mm + joint_rotation @ np.array([move.x_mm, 0.0,
+                                                                         move.z_mm]),
+                          start.quaternion_xyzw)
+            reached = self._move_to(target)
+            with self._state_lock:
+                count = self._state_count
+            touching = self._touch_after(count)
+            offset = joint_rotation.T @ (reached.position_mm - start.position_mm)
+            search.report(touching, float(offset[0]), float(offset[2]))
+            feedback.touches = len(search.touches_mm)
+            feedback.last_z = float(reached.position_mm[2] / MM_PER_M)
+            goal_handle.publish_feedback(feedback)
+        result.touches = len(search.touches_mm)
+        result.touched_z = [float((start.position_mm + joint_rotation @ np.array([x, 0.0, z]))[2]
+                                  / MM_PER_M) for x, z in search.touches_mm]
+        result.message = search.message
+        result.success = search.status == 'found'
+        if result.success:
+            x, z = search.groove_point_mm
+            point = (start.position_mm + joint_rotation @ np.array([x, 0.0, z])) / MM_PER_M
+            result.groove_point = Point(x=float(point[0]), y=float(point[1]), z=float(point[2]))
+
+
+def main(args: list[str] | None = None) -> None:
+    """Run the touch_sensing node."""
+    run_node(TouchSensingNode, args, multi_threaded=True)
+
+
+if __name__ == '__main__':
+    main()
