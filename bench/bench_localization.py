@@ -1,0 +1,131 @@
+"""Benchmark of workpiece localisation on synthetic 5 MP images with known truth.
+
+Prints JSON: vision-only marker pose error (camera frame, and base frame through
+a hand-eye calibrated at the paper's noise level) for QR and ArUco over random
+placements within +/-10 deg at about 350 mm, the hand-eye residual, and the time
+per 5 MP image (2448x2048). Run:
+
+    .venv/bin/python bench/bench_localization.py [--placements 50] [--seed 0]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+
+import cv2
+import numpy as np
+
+from weld_core.frames import Pose, homogeneous
+from weld_localization.fiducials import detect_aruco_markers, detect_qr_codes
+from weld_localization.hand_eye import calibrate_hand_eye
+from weld_localization.localization import LocalizationSettings, localize_markers
+from weld_localization.synthetic import (PinholeRenderer, aruco_texture, look_at_marker,
+                                         qr_texture)
+
+# the paper's camera (Blackfly 5 MP): K in px, plumb_bob k1, k2, k3
+K = np.array([[2359.7, 0.0, 1187.1], [0.0, 2358.2, 1031.5], [0.0, 0.0, 1.0]])
+D = np.array([-0.0775, 0.0987, 0.0, 0.0, -0.0093])
+SIZE = (2448, 2048)
+M = 60.1
+CAMERA_IN_TCP = Pose.from_matrix(np.array([[0.0317, -0.0028, 0.9995, -236.5988],
+                                           [0.4691, 0.8831, -0.0124, -48.9340],
+                                           [-0.8826, 0.4693, 0.0293, -18.4055],
+                                           [0, 0, 0, 1.0]]))
+
+
+def hand_eye_at_paper_noise(rng, poses=30, noise_mm=0.6, noise_rad=0.002):
+    """Hand-eye calibration from 30 simulated poses with target-pose noise."""
+    target_in_base = Pose.from_kuka(600.0, 0.0, 0.0, 10.0, 0.0, 0.0).to_matrix()
+    g_h_e = CAMERA_IN_TCP.to_matrix()
+    tcp, target = [], []
+    for _ in range(poses):
+        rotation = cv2.Rodrigues(rng.uniform(-0.4, 0.4, 3))[0] @ \
+            Pose.from_kuka(0, 0, 0, 0, 90, 0).rotation
+        g = homogeneous(rotation, [550 + rng.uniform(-80, 80), rng.uniform(-80, 80),
+                                   450 + rng.uniform(-50, 50)])
+        t = np.linalg.inv(g_h_e) @ np.linalg.inv(g) @ target_in_base
+        noise = homogeneous(cv2.Rodrigues(rng.normal(0, noise_rad, 3))[0],
+                            rng.normal(0, noise_mm, 3))
+        tcp.append(g)
+        target.append(t @ noise)
+    results = {}
+    for method in ('tsai', 'park', 'horaud', 'andreff', 'daniilidis'):
+        r = calibrate_hand_eye(tcp, target, method)
+        results[method] = {
+            'residual_translation_mm': round(r.translation_error_mm, 4),
+            'residual_rotation_rad': round(r.rotation_error_rad, 5),
+            'gHe_error_mm': round(r.camera_in_tcp.translation_error_mm(CAMERA_IN_TCP), 3),
+            'gHe_error_deg': round(r.camera_in_tcp.rotation_error_deg(CAMERA_IN_TCP), 4)}
+    return calibrate_hand_eye(tcp, target, 'tsai').camera_in_tcp, results
+
+
+def stats(values):
+    a = np.asarray(values, dtype=float)
+    return {'mean': round(float(a.mean()), 4), 'max': round(float(a.max()), 4),
+            'p95': round(float(np.percentile(a, 95)), 4)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument('--placements', type=int, default=50)
+    parser.add_argument('--seed', type=int, default=0)
+    args = parser.parse_args()
+    rng = np.random.default_rng(args.seed)
+    estimated_hand_eye, hand_eye = hand_eye_at_paper_noise(rng)
+    renderer = PinholeRenderer(K, D, SIZE)
+    tcp = Pose.from_kuka(450.0, 0.0, 420.0, 0.0, 90.0, 0.0)
+    base_to_camera = tcp.to_matrix() @ CAMERA_IN_TCP.to_matrix()
+    settings = LocalizationSettings(marker_size_mm=M, expected_normal_base=None)
+    textures = {'qr': qr_texture(1, 'J1', M, module_px=20), 'aruco': aruco_texture(1, M)}
+    errors = {k: {'camera_t': [], 'camera_r': [], 'base_t': [], 'base_r': [], 'time_s': [],
+                  'missed': 0, 'ambiguous': 0} for k in textures}
+    for i in range(args.placements):
+        pose = look_at_marker(350.0 + rng.uniform(-15, 15), rng.uniform(-10, 10),
+                              rng.uniform(-10, 10), rng.uniform(-180, 180),
+                              tuple(rng.uniform(-60, 60, 2)), M)
+        truth_camera = Pose.from_matrix(pose)
+        truth_base = Pose.from_matrix(base_to_camera @ pose)
+        for kind, texture in textures.items():
+            image = renderer.render([(texture, pose)], noise_sigma=2.0, blur_sigma_px=0.8,
+                                    seed=i)
+            started = time.perf_counter()
+            found = detect_qr_codes(image) if kind == 'qr' else detect_aruco_markers(image)
+            if not found.markers:
+                errors[kind]['missed'] += 1
+                continue
+            camera = localize_markers(found.markers, K, D, Pose(), Pose(), settings)[0]
+            elapsed = time.perf_counter() - started
+            base = localize_markers(found.markers, K, D, tcp, estimated_hand_eye, settings)[0]
+            e = errors[kind]
+            e['time_s'].append(elapsed)
+            e['camera_t'].append(camera.joint_in_camera.translation_error_mm(truth_camera))
+            e['camera_r'].append(camera.joint_in_camera.rotation_error_deg(truth_camera))
+            e['base_t'].append(base.joint_in_base.translation_error_mm(truth_base))
+            e['base_r'].append(base.joint_in_base.rotation_error_deg(truth_base))
+            e['ambiguous'] += int(camera.ambiguous)
+    report = {
+        'machine': f'{platform.node()} {platform.machine()} {platform.processor() or ""}'.strip(),
+        'opencv': cv2.__version__, 'placements': args.placements, 'seed': args.seed,
+        'image_size': list(SIZE), 'marker_size_mm': M,
+        'hand_eye_30_poses_noise_0.6mm_0.002rad': hand_eye,
+        'paper': {'vision_only_max_mm': 3.0, 'vision_only_max_deg': 5.78,
+                  'hand_eye_residual_mm': 1.4181, 'hand_eye_residual_rad': 0.0049},
+    }
+    for kind, e in errors.items():
+        report[kind] = {
+            'detected': len(e['time_s']), 'missed': e['missed'], 'ambiguous': e['ambiguous'],
+            'camera_frame_translation_mm': stats(e['camera_t']),
+            'camera_frame_rotation_deg': stats(e['camera_r']),
+            'base_frame_translation_mm_with_calibrated_hand_eye': stats(e['base_t']),
+            'base_frame_rotation_deg_with_calibrated_hand_eye': stats(e['base_r']),
+            'time_per_5mp_image_s': {'median': round(float(np.median(e['time_s'])), 3),
+                                     'max': round(float(np.max(e['time_s'])), 3)},
+        }
+    print(json.dumps(report, indent=2))
+
+
+if __name__ == '__main__':
+    main()
