@@ -28,6 +28,10 @@ from weld_rsi_bridge.errors import MalformedDatagram
 from weld_rsi_bridge.protocol import RsiConfig, parse_datagram
 from weld_rsi_bridge.safety import Watchdog
 
+# Python hands the GIL over every 5 ms by default: a busy ROS thread could then
+# hold the RSI thread past a 4 ms cycle. The bridge process uses 0.5 ms.
+SWITCH_INTERVAL_S = 0.0005
+
 
 class RsiServer:
     """The PC side of RSI on a thread of its own.

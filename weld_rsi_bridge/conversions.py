@@ -1,0 +1,62 @@
+"""Message conversions of the RSI bridge (SI on the ROS side, mm/deg in the pure code).
+
+Built on :mod:`weld_core.conversions`; the only place in the package that
+touches message types besides the node.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import PoseStamped
+
+from weld_core.conversions import msg_to_vector, pose_to_stamped, vector_to_msg
+from weld_core.frames import Pose
+from weld_core.units import MM_PER_M
+from weld_interfaces.msg import PoseCorrection, RobotState
+from weld_rsi_bridge.controller import ControllerSnapshot
+from weld_rsi_bridge.trajectory import WeaveSpec
+
+
+def frame_to_stamped(frame: tuple[float, ...], stamp: Time, frame_id: str = 'base') -> PoseStamped:
+    """A KUKA frame (X, Y, Z mm, A, B, C deg) to PoseStamped (m, quaternion)."""
+    return pose_to_stamped(Pose.from_kuka(*frame), frame_id, stamp)
+
+
+def correction_from_msg(msg: PoseCorrection) -> tuple[np.ndarray, np.ndarray]:
+    """PoseCorrection (m, rad about base X, Y, Z) to (translation mm, rotation vector deg)."""
+    return (msg_to_vector(msg.translation, MM_PER_M),
+            np.degrees(msg_to_vector(msg.rotation)))
+
+
+def weave_from_goal(width_m: float, frequency_hz: float, pattern: str,
+                    axis: np.ndarray) -> WeaveSpec | None:
+    """MoveLinear weave fields (m, Hz, pattern, axis in base) to a WeaveSpec, None when width is 0."""
+    if width_m == 0.0:
+        return None
+    norm = float(np.linalg.norm(axis))
+    return WeaveSpec(width_mm=width_m * MM_PER_M, frequency_hz=frequency_hz,
+                     pattern=pattern or 'sine',
+                     axis=None if norm < 1e-12 else tuple(float(v) for v in axis))
+
+
+def state_to_msg(snapshot: ControllerSnapshot, stamp: Time, *, connected: bool, mode: str,
+                 late_replies: int, malformed: int, foreign: int, fault: str) -> RobotState:
+    """The controller snapshot and server counters to RobotState (m, rad)."""
+    msg = RobotState(ipoc=snapshot.ipoc, robot_delay=max(0, snapshot.robot_delay),
+                     late_replies=late_replies, malformed_packets=malformed,
+                     foreign_packets=foreign, connected=connected,
+                     rsi_active=connected and not snapshot.stopped, moving=snapshot.moving,
+                     mode=mode, fault=fault)
+    msg.header.stamp = stamp
+    msg.header.frame_id = 'base'
+    msg.correction_translation = vector_to_msg(np.array(snapshot.correction_mm), 1.0 / MM_PER_M)
+    msg.correction_rotation = vector_to_msg(np.radians(snapshot.correction_rotvec_deg))
+    return msg
+
+
+def finite(value: float) -> float:
+    """NaN-safe float for result fields (NaN stays NaN; kept for symmetry with the message)."""
+    return float(value) if math.isfinite(value) else float('nan')

@@ -1,0 +1,321 @@
+"""rsi_bridge: the node that moves the robot through KUKA RSI.
+
+The RSI exchange runs on its own thread (:class:`~weld_rsi_bridge.udp_server.RsiServer`);
+this node only queues commands to it and reads its snapshots, so a stalled
+executor never delays a reply.
+
+Interfaces:
+    action ``/rsi/move_linear`` (weld_interfaces/MoveLinear)
+    topic ``/rsi/tcp_pose`` (geometry_msgs/PoseStamped, base, measured RIst, from the RSI thread)
+    topic ``/rsi/state`` (weld_interfaces/RobotState)
+    subscription ``/rsi/correction`` (weld_interfaces/PoseCorrection): each applied once
+    services ``/rsi/stop``, ``/rsi/reset``, ``/rsi/clear_correction`` (std_srvs/Trigger)
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from geometry_msgs.msg import PoseStamped
+from std_srvs.srv import Trigger
+
+from weld_core.conversions import ConversionError, msg_to_pose, msg_to_vector
+from weld_core.errors import WeldError
+from weld_core.node_runner import run_node
+from weld_core.qos import COMMAND_QOS, STATE_QOS
+from weld_core.units import MM_PER_M
+from weld_interfaces.action import MoveLinear
+from weld_interfaces.msg import PoseCorrection, RobotState
+from weld_rsi_bridge.controller import MODES, RsiController
+from weld_rsi_bridge.conversions import (correction_from_msg, frame_to_stamped, state_to_msg,
+                                         weave_from_goal)
+from weld_rsi_bridge.errors import MoveRejected
+from weld_rsi_bridge.protocol import load_rsi_config
+from weld_rsi_bridge.safety import SafetyLimits
+from weld_rsi_bridge.udp_server import SWITCH_INTERVAL_S, RsiServer
+
+DEFAULT_CONFIG = str(Path(__file__).resolve().parents[1] / 'config' / 'rsi' / 'sim' /
+                     'RSI_EthernetConfig_relative.xml')
+
+# name: (default, description, (min, max) or None, read_only)
+_LIMIT_PARAMETERS = {
+    'max_step_translation_mm': (1.0, 'largest commanded translation in one RSI cycle, mm', (0.001, 10.0)),
+    'max_step_rotation_deg': (0.5, 'largest commanded rotation in one RSI cycle, deg', (0.0001, 5.0)),
+    'max_speed_mm_s': (250.0, 'highest move speed accepted, mm/s', (0.1, 2000.0)),
+    'max_acceleration_mm_s2': (2000.0, 'highest move acceleration accepted, mm/s^2', (1.0, 20000.0)),
+    'max_weave_width_mm': (20.0, 'widest weave accepted (peak to peak), mm', (0.0, 100.0)),
+    'max_weave_frequency_hz': (10.0, 'fastest weave accepted, Hz', (0.0, 50.0)),
+    'correction_rate_mm_s': (20.0, 'rate at which sensor corrections are applied, mm/s', (0.01, 500.0)),
+    'correction_rate_deg_s': (10.0, 'rate at which rotational sensor corrections are applied, deg/s',
+                              (0.01, 200.0)),
+    'max_total_correction_mm': (50.0, 'largest cumulative sensor correction, mm', (0.0, 1000.0)),
+    'max_total_correction_deg': (15.0, 'largest cumulative rotational sensor correction, deg',
+                                 (0.0, 180.0)),
+}
+
+
+class RsiBridgeNode(Node):
+    """The PC side of KUKA RSI as a ROS 2 node (see the module docstring)."""
+
+    def __init__(self) -> None:
+        super().__init__('rsi_bridge')
+        sys.setswitchinterval(SWITCH_INTERVAL_S)     # see udp_server: replies must not wait for the GIL
+        self._declare_parameters()
+        config_path = self.get_parameter('rsi_config').value
+        config = load_rsi_config(config_path)
+        cycle_ms = self.get_parameter('cycle_ms').value
+        self._mode = self.get_parameter('correction_mode').value
+        if self._mode not in MODES:
+            raise MoveRejected(f'parameter correction_mode {self._mode!r} is not one of {MODES}')
+        if self._mode == 'absolute' and not all(
+                e.holdon for e in config.receive if e.tag.startswith('RKorr.')):
+            self.get_logger().warning('absolute mode without HOLDON=1 on RKorr: a late cycle '
+                                      'would send the robot back to the RSI start pose')
+        self.controller = RsiController(
+            config, self._mode, cycle_ms / 1000.0, self._limits_from_parameters(),
+            stop_key=self.get_parameter('stop_signal').value,
+            rotation_speed_deg_s=self.get_parameter('rotation_speed_deg_s').value)
+        if not self.controller.has_stop_signal:
+            self.get_logger().warning(f'RECEIVE of {config_path} has no '
+                                      f'{self.get_parameter("stop_signal").value!r} field: '
+                                      '/rsi/stop only holds the robot')
+        port = self.get_parameter('port').value
+        self._pose_pub = self.create_publisher(PoseStamped, '/rsi/tcp_pose', STATE_QOS)
+        self._state_pub = self.create_publisher(RobotState, '/rsi/state', STATE_QOS)
+        self.server = RsiServer(
+            config, self.controller, bind_ip=self.get_parameter('bind_ip').value,
+            port=None if port < 0 else port, robot_ip=self.get_parameter('robot_ip').value,
+            watchdog_s=self.get_parameter('watchdog_ms').value / 1000.0,
+            ros_timeout_s=self.get_parameter('ros_timeout_s').value,
+            on_cycle=self._publish_pose,
+            on_cycle_every=self.get_parameter('pose_publish_every_n').value)
+        group = ReentrantCallbackGroup()
+        self.create_subscription(PoseCorrection, '/rsi/correction', self._on_correction,
+                                 COMMAND_QOS, callback_group=group)
+        self.create_service(Trigger, '/rsi/stop', self._on_stop, callback_group=group)
+        self.create_service(Trigger, '/rsi/reset', self._on_reset, callback_group=group)
+        self.create_service(Trigger, '/rsi/clear_correction', self._on_clear, callback_group=group)
+        self._action = ActionServer(self, MoveLinear, '/rsi/move_linear', self._execute,
+                                    callback_group=group, goal_callback=self._on_goal,
+                                    cancel_callback=lambda _: CancelResponse.ACCEPT)
+        # Wall-clock timers: the heartbeat must tick even when /clock does not.
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(0.1, self._on_heartbeat, callback_group=group, clock=steady)
+        self.create_timer(1.0 / self.get_parameter('state_rate_hz').value, self._publish_state,
+                          callback_group=group, clock=steady)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.server.start()
+        self.get_logger().info(
+            f'RSI bridge on UDP port {self.server.port} ({config_path}, {self._mode}, '
+            f'{cycle_ms} ms cycle, SENTYPE {config.sentype!r}); robot: '
+            f'{self.get_parameter("robot_ip").value or "the first sender"}')
+
+    # --- parameters ---------------------------------------------------------------
+
+    def _declare_parameters(self) -> None:
+        def declare(name, default, description, read_only=False, value_range=None):
+            descriptor = ParameterDescriptor(description=description, read_only=read_only)
+            if value_range is not None:
+                if isinstance(default, float):
+                    descriptor.floating_point_range = [FloatingPointRange(
+                        from_value=float(value_range[0]), to_value=float(value_range[1]))]
+                else:
+                    descriptor.integer_range = [IntegerRange(
+                        from_value=int(value_range[0]), to_value=int(value_range[1]), step=1)]
+            self.declare_parameter(name, default, descriptor)
+
+        declare('rsi_config', DEFAULT_CONFIG, 'path of the RSI_EthernetConfig.xml the controller uses',
+                read_only=True)
+        declare('correction_mode', 'relative', 'RSI_ON mode of the KRL program: relative or absolute',
+                read_only=True)
+        declare('robot_ip', '', "the controller's IP; empty: lock onto the first sender",
+                read_only=True)
+        declare('bind_ip', '0.0.0.0', 'local address to listen on', read_only=True)
+        declare('port', -1, 'local UDP port; -1: PORT of rsi_config, 0: any free port',
+                read_only=True, value_range=(-1, 65535))
+        declare('cycle_ms', 4, 'RSI cycle: 4 (#IPO_FAST) or 12 (#IPO), ms', read_only=True,
+                value_range=(4, 12))
+        declare('stop_signal', 'Stop', 'RECEIVE field that carries the RSI stop signal',
+                read_only=True)
+        declare('watchdog_ms', 100, 'silence after which the robot counts as disconnected, ms',
+                value_range=(8, 10000))
+        declare('ros_timeout_s', 3.0, 'heartbeat silence of this node after which the RSI thread '
+                'sends the stop signal, s (0: off)', value_range=(0.0, 60.0))
+        declare('pose_publish_every_n', 1, 'publish /rsi/tcp_pose every N RSI cycles',
+                read_only=True, value_range=(1, 1000))
+        declare('state_rate_hz', 20.0, 'rate of /rsi/state, Hz (wall clock)', read_only=True,
+                value_range=(0.1, 250.0))
+        declare('rotation_speed_deg_s', 60.0, 'highest orientation speed of moves, deg/s',
+                read_only=True, value_range=(0.1, 720.0))
+        declare('workspace_min_mm', [-600.0, -600.0, -100.0],
+                'lower corner of the allowed TCP box in base, mm')
+        declare('workspace_max_mm', [600.0, 600.0, 700.0],
+                'upper corner of the allowed TCP box in base, mm')
+        for name, (default, description, value_range) in _LIMIT_PARAMETERS.items():
+            declare(name, default, description, value_range=value_range)
+
+    def _limits_from_parameters(self, override: dict | None = None) -> SafetyLimits:
+        values = {name: self.get_parameter(name).value for name in _LIMIT_PARAMETERS}
+        values['workspace_min_mm'] = tuple(self.get_parameter('workspace_min_mm').value)
+        values['workspace_max_mm'] = tuple(self.get_parameter('workspace_max_mm').value)
+        values.update(override or {})
+        return SafetyLimits(**values)
+
+    def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        override = {}
+        for p in parameters:
+            if p.name in _LIMIT_PARAMETERS:
+                override[p.name] = float(p.value)
+            elif p.name in ('workspace_min_mm', 'workspace_max_mm'):
+                value = tuple(float(v) for v in p.value)
+                if len(value) != 3 or not all(math.isfinite(v) for v in value):
+                    return SetParametersResult(successful=False,
+                                               reason=f'{p.name} needs 3 finite values (x, y, z mm)')
+                override[p.name] = value
+            elif p.name == 'watchdog_ms':
+                self.server.watchdog.timeout_s = p.value / 1000.0
+            elif p.name == 'ros_timeout_s':
+                self.server.ros_timeout_s = float(p.value)
+        if override:
+            if self.controller.snapshot.moving:
+                return SetParametersResult(successful=False,
+                                           reason='limits cannot change while a move executes')
+            try:
+                self.controller.limits = self._limits_from_parameters(override)
+            except WeldError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    # --- RSI thread callback -------------------------------------------------------
+
+    def _publish_pose(self, server: RsiServer) -> None:
+        frame = server.controller.snapshot.measured_frame
+        if frame is not None:
+            self._pose_pub.publish(frame_to_stamped(frame, self.get_clock().now().to_msg()))
+
+    # --- ROS side ---------------------------------------------------------------------
+
+    def _on_heartbeat(self) -> None:
+        self.server.heartbeat()
+        while self.server.events:
+            message = self.server.events.popleft()
+            if 'stopped' in message or 'unresponsive' in message or 'failed' in message:
+                self.get_logger().warning(message)
+            else:
+                self.get_logger().info(message)
+
+    def _publish_state(self) -> None:
+        snap = self.controller.snapshot
+        server = self.server
+        fault = snap.fault
+        if not server.connected and server.robot_address is not None:
+            fault = fault or 'no robot datagrams (watchdog)'
+        self._state_pub.publish(state_to_msg(
+            snap, self.get_clock().now().to_msg(), connected=server.connected, mode=self._mode,
+            late_replies=max(0, snap.robot_delay), malformed=server.malformed,
+            foreign=server.foreign, fault=fault))
+
+    def _on_correction(self, msg: PoseCorrection) -> None:
+        if msg.header.frame_id not in ('', 'base'):
+            self.get_logger().error(f'correction in frame {msg.header.frame_id!r} ignored: '
+                                    'corrections are in base')
+            return
+        translation_mm, rotvec_deg = correction_from_msg(msg)
+        self.controller.submit(('correct', translation_mm, rotvec_deg))
+
+    def _on_stop(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        self.controller.submit(('stop', 'requested on /rsi/stop'))
+        self.get_logger().warning('RSI stop requested: motion halted, stop signal sent')
+        response.success = True
+        response.message = ('RSI stop signal sent' if self.controller.has_stop_signal
+                            else 'motion halted (the RSI config has no stop field)')
+        return response
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        self.controller.submit(('reset',))
+        response.success = True
+        response.message = 'stop and fault cleared'
+        return response
+
+    def _on_clear(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        if self.controller.snapshot.moving:
+            response.success = False
+            response.message = 'cannot clear the correction during a move'
+            return response
+        self.controller.submit(('clear_correction',))
+        response.success = True
+        response.message = 'cumulative correction folded into the nominal pose'
+        return response
+
+    def _on_goal(self, goal: MoveLinear.Goal) -> GoalResponse:
+        # Accepted here so that a refusal can carry its reason in the result.
+        return GoalResponse.ACCEPT
+
+    def _execute(self, goal_handle) -> MoveLinear.Result:
+        goal: MoveLinear.Goal = goal_handle.request
+        result = MoveLinear.Result()
+        try:
+            if goal.target.header.frame_id not in ('', 'base'):
+                raise MoveRejected(f'target frame {goal.target.header.frame_id!r}: targets are in base')
+            target = msg_to_pose(goal.target.pose)
+            weave = weave_from_goal(goal.weave_width, goal.weave_frequency, goal.weave_pattern,
+                                    msg_to_vector(goal.weave_axis))
+            handle = self.controller.plan_move(target.rotation, target.position_mm,
+                                               goal.speed * MM_PER_M, goal.acceleration * MM_PER_M,
+                                               weave)
+        except (MoveRejected, ConversionError, WeldError) as exc:
+            self.get_logger().error(f'move refused: {exc}')
+            result.success = False
+            result.message = f'refused: {exc}'
+            goal_handle.abort()
+            return result
+        self.controller.submit(('move', handle))
+        cancel_sent = False
+        while not handle.done.wait(0.05):
+            if goal_handle.is_cancel_requested and not cancel_sent:
+                self.controller.submit(('cancel', handle))
+                cancel_sent = True
+            feedback = MoveLinear.Feedback(progress=float(handle.progress),
+                                           remaining_distance=handle.remaining_mm / MM_PER_M)
+            if handle.current_frame is not None:
+                feedback.current_pose = frame_to_stamped(handle.current_frame,
+                                                         self.get_clock().now().to_msg())
+            goal_handle.publish_feedback(feedback)
+        result.success = handle.success
+        result.message = handle.message
+        if handle.final_frame is not None:
+            result.final_pose = frame_to_stamped(handle.final_frame, self.get_clock().now().to_msg())
+        result.position_error = handle.position_error_mm / MM_PER_M
+        result.orientation_error = math.radians(handle.orientation_error_deg)
+        if handle.success:
+            goal_handle.succeed()
+        elif handle.message == 'cancelled' and goal_handle.is_cancel_requested:
+            goal_handle.canceled()
+        else:
+            self.get_logger().error(f'move failed: {handle.message}')
+            goal_handle.abort()
+        return result
+
+    def destroy_node(self) -> None:
+        """Send the RSI stop signal, close the socket, then destroy the node."""
+        self.server.shutdown(send_stop=True)
+        self._action.destroy()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> None:
+    """Run rsi_bridge."""
+    run_node(RsiBridgeNode, args, multi_threaded=True)
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,179 @@
+"""sim_robot: the simulated KUKA controller, speaking RSI over UDP like a KR C4.
+
+The controller runs on its own thread (:class:`weld_sim.rsi_robot.RsiRobotLoop`).
+Real-time mode: a datagram every 4 (or 12) ms of wall clock. Fast mode: the
+next datagram as soon as the reply is in; it then owns sim time and publishes
+``/clock`` in cycle steps (every ``clock_every_n_cycles`` cycles), capped by
+``max_real_time_factor``.
+
+Interfaces:
+    topic ``/clock`` (rosgraph_msgs/Clock, fast mode)
+    topic ``/sim/tcp_pose_true`` (geometry_msgs/PoseStamped, base, m): the true TCP pose
+    topic ``/sim/rsi_status`` (std_msgs/String JSON, latched): active, stop reason, Delay, IPOC
+    service ``/sim/rsi_reset`` (std_srvs/Trigger): restart RSI after a stop
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from geometry_msgs.msg import PoseStamped
+from rosgraph_msgs.msg import Clock as ClockMsg
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from weld_core.conversions import pose_to_stamped, seconds_to_stamp
+from weld_core.frames import Pose, homogeneous
+from weld_core.node_runner import run_node
+from weld_core.qos import CLOCK_QOS, LATCHED_QOS, STATE_QOS
+from weld_rsi_bridge.protocol import load_rsi_config
+from weld_sim.rsi_robot import CorrectionLimits, KinematicModel, RsiRobot, RsiRobotLoop
+
+DEFAULT_CONFIG = str(Path(__file__).resolve().parents[1] / 'config' / 'rsi' / 'sim' /
+                     'RSI_EthernetConfig_relative.xml')
+# A KR3 R540-reachable pose above the work, torch (TCP X) pointing down.
+DEFAULT_START = [350.0, 200.0, 150.0, 0.0, 90.0, 0.0]
+
+
+class SimRobotNode(Node):
+    """The simulated RSI controller as a node (see the module docstring)."""
+
+    def __init__(self) -> None:
+        super().__init__('sim_robot')
+        self._declare_parameters()
+        p = {name: self.get_parameter(name).value for name in self._parameters}
+        config = load_rsi_config(p['rsi_config'])
+        if len(p['start_pose']) != 6:
+            raise ValueError('parameter start_pose needs 6 values: X, Y, Z mm, A, B, C deg')
+        limits = CorrectionLimits(p['max_offset_mm'], p['max_offset_deg'], p['max_step_mm'],
+                                  p['max_step_deg'])
+        self.robot = RsiRobot(config, tuple(p['start_pose']), p['correction_mode'],
+                              p['cycle_ms'] / 1000.0, p['timeout_cycles'], limits,
+                              model=KinematicModel(tool_x_mm=p['tool_x_mm']))
+        self.robot.sim_time_s = p['sim_start_time_s']
+        self._fast = p['fast_mode']
+        self._clock_every = p['clock_every_n_cycles']
+        self._pose_every = p['pose_every_n_cycles']
+        self._clock_pub = self.create_publisher(ClockMsg, '/clock', CLOCK_QOS) if self._fast else None
+        self._pose_pub = self.create_publisher(PoseStamped, '/sim/tcp_pose_true', STATE_QOS)
+        self._status_pub = self.create_publisher(String, '/sim/rsi_status', LATCHED_QOS)
+        self.create_service(Trigger, '/sim/rsi_reset', self._on_reset)
+        address = (p['pc_ip'] or config.ip_number, p['pc_port'] or config.port)
+        self.loop = RsiRobotLoop(self.robot, address, fast_mode=self._fast,
+                                 fast_reply_timeout_s=p['fast_reply_timeout_ms'] / 1000.0,
+                                 max_real_time_factor=p['max_real_time_factor'],
+                                 on_cycle=self._on_cycle)
+        self._last_status = None
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(0.2, self._publish_status, clock=steady)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.loop.start()
+        self.get_logger().info(
+            f'simulated KUKA controller sending to {address[0]}:{address[1]} from port '
+            f'{self.loop.address[1]} ({p["correction_mode"]}, {p["cycle_ms"]} ms, '
+            f'{"fast mode" if self._fast else "real time"}), RSI started at {p["start_pose"]}')
+
+    def _declare_parameters(self) -> None:
+        self._parameters = []
+
+        def declare(name, default, description, read_only=True, value_range=None):
+            descriptor = ParameterDescriptor(description=description, read_only=read_only)
+            if value_range is not None:
+                if isinstance(default, float):
+                    descriptor.floating_point_range = [FloatingPointRange(
+                        from_value=float(value_range[0]), to_value=float(value_range[1]))]
+                else:
+                    descriptor.integer_range = [IntegerRange(
+                        from_value=int(value_range[0]), to_value=int(value_range[1]), step=1)]
+            self.declare_parameter(name, default, descriptor)
+            self._parameters.append(name)
+
+        declare('rsi_config', DEFAULT_CONFIG, 'RSI_EthernetConfig.xml of the controller')
+        declare('correction_mode', 'relative', 'RSI_ON mode: relative or absolute')
+        declare('cycle_ms', 4, 'RSI cycle, ms: 4 (#IPO_FAST) or 12 (#IPO)', value_range=(4, 12))
+        declare('fast_mode', False, 'next datagram as soon as the reply is in; publish /clock')
+        declare('fast_reply_timeout_ms', 50.0, 'fast mode: wait for a reply before counting the '
+                'cycle late, ms', value_range=(1.0, 1000.0))
+        declare('max_real_time_factor', 0.0, 'fast mode: cap of sim time / wall time (0: none)',
+                read_only=False, value_range=(0.0, 1000.0))
+        declare('start_pose', DEFAULT_START, 'TCP pose where RSI starts: X, Y, Z mm, A, B, C deg')
+        declare('tool_x_mm', 150.0, 'flange to TCP along flange X (kinematic model), mm',
+                value_range=(0.0, 500.0))
+        declare('timeout_cycles', 100, 'late cycles in a row that stop RSI (KSS29002)',
+                value_range=(1, 100000))
+        declare('max_offset_mm', 1000.0, 'correction limit: total offset per axis from the RSI '
+                'start, mm', value_range=(0.0, 5000.0))
+        declare('max_offset_deg', 90.0, 'correction limit: total rotation from the RSI start, deg',
+                value_range=(0.0, 180.0))
+        declare('max_step_mm', 2.0, 'correction limit: translation in one cycle, mm',
+                value_range=(0.0, 100.0))
+        declare('max_step_deg', 1.0, 'correction limit: rotation in one cycle, deg',
+                value_range=(0.0, 90.0))
+        declare('pc_ip', '', "override of the config's IP_NUMBER (empty: use it)")
+        declare('pc_port', 0, "override of the config's PORT (0: use it)", value_range=(0, 65535))
+        declare('clock_every_n_cycles', 1, 'fast mode: publish /clock every N cycles',
+                value_range=(1, 1000))
+        declare('pose_every_n_cycles', 1, 'publish /sim/tcp_pose_true every N cycles',
+                value_range=(1, 1000))
+        declare('sim_start_time_s', 1.0, 'fast mode: sim time at the first cycle, s',
+                value_range=(0.0, 1.0e9))
+
+    def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        for parameter in parameters:
+            if parameter.name == 'max_real_time_factor':
+                self.loop.max_real_time_factor = float(parameter.value)
+        return SetParametersResult(successful=True)
+
+    def _stamp(self):
+        return seconds_to_stamp(self.robot.sim_time_s) if self._fast else \
+            self.get_clock().now().to_msg()
+
+    def _on_cycle(self, robot: RsiRobot) -> None:
+        # On the controller thread, after the cycle: publish the truth and the clock.
+        if self._fast and robot.cycles % self._clock_every == 0:
+            self._clock_pub.publish(ClockMsg(clock=seconds_to_stamp(robot.sim_time_s)))
+        if robot.cycles % self._pose_every == 0:
+            pose = Pose.from_matrix(homogeneous(robot.rotation, robot.position_mm))
+            self._pose_pub.publish(pose_to_stamped(pose, 'base', self._stamp()))
+
+    def _publish_status(self) -> None:
+        robot = self.robot
+        status = {'active': robot.active, 'stop_reason': robot.stop_reason, 'delay': robot.delay,
+                  'late_in_row': robot.late_in_row, 'ipoc': robot.ipoc, 'cycles': robot.cycles,
+                  'sim_time_s': round(robot.sim_time_s, 6), 'out_of_reach': robot.out_of_reach,
+                  'mode': robot.mode, 'fast_mode': self._fast}
+        key = (status['active'], status['stop_reason'], status['delay'], status['out_of_reach'])
+        while self.loop.events:
+            message = self.loop.events.pop(0)
+            self.get_logger().warning(message)
+        if key != self._last_status or robot.cycles % 50 == 0:
+            self._last_status = key
+            self._status_pub.publish(String(data=json.dumps(status)))
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        was = self.robot.stop_reason
+        self.loop.restart()
+        response.success = True
+        response.message = f'RSI restarted at the current pose (was: {was or "running"})'
+        self.get_logger().info(response.message)
+        return response
+
+    def destroy_node(self) -> None:
+        """Stop the controller thread, then destroy the node."""
+        self.loop.stop()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> None:
+    """Run sim_robot."""
+    run_node(SimRobotNode, args)
+
+
+if __name__ == '__main__':
+    main()
