@@ -43,8 +43,10 @@ def test_profile_round_trip_in_the_driver_layout():
         (1, 1280, 32, 'scancontrol')
     assert [f.name for f in msg.fields] == ['x', 'y', 'z', 'intensity']
     raw = np.frombuffer(bytes(msg.data), dtype=np.float32).reshape(1280, 8)
-    assert np.isposinf(raw[10, 0]) and np.isposinf(raw[20, 2])
-    assert raw[0, 1] == 0.0
+    # the driver's invalid point: z = +inf, x kept (inf only if not finite), y = 0
+    assert np.isposinf(raw[10, 2]) and np.isposinf(raw[20, 0]) and np.isposinf(raw[20, 2])
+    assert raw[10, 0] == np.float32(x[10] / 1000.0)
+    assert (raw[:, 1] == 0.0).all() and msg.is_dense
     x2, z2 = pointcloud2_to_profile(msg)
     valid = np.isfinite(x) & np.isfinite(z)
     np.testing.assert_allclose(x2[valid], x[valid], atol=1e-4)

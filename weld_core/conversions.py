@@ -102,8 +102,11 @@ def profile_to_pointcloud2(x_mm: np.ndarray, z_mm: np.ndarray, stamp: Time,
                            intensity: np.ndarray | None = None) -> PointCloud2:
     """A laser profile (mm) to PointCloud2 exactly as the scanCONTROL driver publishes it.
 
-    Metres, float32 x/y/z/intensity, y = 0, height 1, width = points, invalid
-    points (NaN or inf in the input) as +inf.
+    Metres, float32 x/y/z/intensity, y = 0, height 1, width = points. As the
+    public driver (sam-xl/scancontrol, ros2-devel, ``Profile2PointCloud``) does,
+    an invalid point (NaN or inf in the input) gets z = +inf and keeps its x
+    (+inf when x itself is not finite); y is always 0; ``is_dense`` is True,
+    the default of the pcl::PointCloud the driver converts.
 
     Args:
         x_mm: Position across the laser line, mm (N,).
@@ -119,12 +122,12 @@ def profile_to_pointcloud2(x_mm: np.ndarray, z_mm: np.ndarray, stamp: Time,
     n = x.size
     invalid = ~(np.isfinite(x) & np.isfinite(z))
     buffer = np.zeros((n, _SCANCONTROL_POINT_STEP // 4), dtype=np.float32)
-    buffer[:, 0] = np.where(invalid, np.inf, x / MM_PER_M)
-    buffer[:, 1] = np.where(invalid, np.inf, 0.0)
+    buffer[:, 0] = np.where(np.isfinite(x), x / MM_PER_M, np.inf)
+    buffer[:, 1] = 0.0
     buffer[:, 2] = np.where(invalid, np.inf, z / MM_PER_M)
     buffer[:, 4] = 0.0 if intensity is None else np.asarray(intensity, dtype=np.float32)
     msg = PointCloud2(height=1, width=n, is_bigendian=False, point_step=_SCANCONTROL_POINT_STEP,
-                      row_step=_SCANCONTROL_POINT_STEP * n, is_dense=False)
+                      row_step=_SCANCONTROL_POINT_STEP * n, is_dense=True)
     msg.header.stamp = stamp
     msg.header.frame_id = frame_id
     msg.fields = [PointField(name=name, offset=offset, datatype=_FLOAT32, count=1)

@@ -276,7 +276,12 @@ def transform_from_dict(data: Any, source: str) -> Pose:
         raise CalibrationFileError(f'{source}: {exc}') from exc
 
 
-def _read_yaml(path: Path) -> Any:
+def read_yaml(path: Path) -> Any:
+    """Parse a calibration YAML file.
+
+    Raises:
+        CalibrationFileError: Unreadable or not YAML.
+    """
     try:
         return yaml.safe_load(path.read_text(encoding='utf-8'))
     except (OSError, UnicodeDecodeError) as exc:
@@ -292,11 +297,11 @@ def load_cell(directory: str | Path) -> CellCalibration:
         CalibrationFileError: A file is missing, unreadable or invalid.
     """
     d = Path(directory)
-    camera = camera_from_dict(_read_yaml(d / 'camera_info.yaml'), str(d / 'camera_info.yaml'))
-    hand_eye = transform_from_dict(_read_yaml(d / 'hand_eye.yaml'), str(d / 'hand_eye.yaml'))
-    hand_laser = transform_from_dict(_read_yaml(d / 'hand_laser.yaml'),
+    camera = camera_from_dict(read_yaml(d / 'camera_info.yaml'), str(d / 'camera_info.yaml'))
+    hand_eye = transform_from_dict(read_yaml(d / 'hand_eye.yaml'), str(d / 'hand_eye.yaml'))
+    hand_laser = transform_from_dict(read_yaml(d / 'hand_laser.yaml'),
                                      str(d / 'hand_laser.yaml'))
-    tcp = _read_yaml(d / 'tcp.yaml') or {}
+    tcp = read_yaml(d / 'tcp.yaml') or {}
     try:
         offset = tuple(float(v) for v in tcp.get('wire_tip_offset_mm', (0.0, 0.0, 0.0)))
         wire = float(tcp.get('wire_diameter_mm', 1.2))

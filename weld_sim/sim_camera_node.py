@@ -1,0 +1,110 @@
+"""sim_camera: the eye-in-hand RGB camera, rendering the true scene at the true camera pose.
+
+Subscribes ``/sim/tcp_pose_true`` (PoseStamped, base, m); publishes
+``/camera/image_raw`` (mono8 or bgr8) and ``/camera/camera_info`` at
+``rate_hz`` of the node clock (sim time with use_sim_time), both stamped with
+the stamp of the pose the frame was rendered at, frame ``camera``.
+
+The image uses the TRUE intrinsics and hand-eye transform (the physics); the
+CameraInfo carries the NOMINAL intrinsics from ``camera_info_file`` (default
+config/cell/camera_info.yaml), as a real driver publishes the calibration file
+it was given, not the unknowable truth.
+
+Rendering a 5 MP frame takes a sizeable fraction of a second, so it runs in
+its own callback group on a multi-threaded executor and pose updates keep
+flowing meanwhile.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from geometry_msgs.msg import PoseStamped
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo, Image
+
+from weld_core.conversions import array_to_image, intrinsics_to_camera_info
+from weld_core.errors import WeldError
+from weld_core.node_runner import run_node
+from weld_core.qos import SENSOR_QOS
+from weld_sim.calibration import camera_from_dict, config_dir, read_yaml
+from weld_sim.camera_model import CameraRenderer, CameraSpec
+from weld_sim.node_common import node_rng, pose_from_msg, start_sim_node
+from weld_sim.params import Param
+
+
+class SimCameraNode(Node):
+    """The simulated eye-in-hand camera."""
+
+    def __init__(self) -> None:
+        super().__init__('sim_camera')
+        values, self.scene, truth, seed = start_sim_node(self, [
+            Param('rate_hz', 2.0, 'Frame rate in node-clock (sim) time, Hz', 0.05, 30.0),
+            Param('frame_id', 'camera', 'Optical frame of the images', read_only=True),
+            Param('encoding', 'mono8', 'Image encoding', read_only=True,
+                  choices=('mono8', 'bgr8')),
+            Param('blur_sigma_px', 0.8, 'Optical blur (Gaussian sigma), px', 0.0, 10.0,
+                  read_only=True),
+            Param('noise_sigma', 2.0, 'Sensor noise, grey levels', 0.0, 50.0, read_only=True),
+            Param('camera_info_file', str(config_dir() / 'cell' / 'camera_info.yaml'),
+                  'Calibration published as CameraInfo (the NOMINAL intrinsics)',
+                  read_only=True),
+        ])
+        try:
+            self._nominal = camera_from_dict(read_yaml(Path(values['camera_info_file'])),
+                                             values['camera_info_file'])
+        except WeldError as exc:
+            self.get_logger().fatal(f'cannot start: {exc}')
+            raise SystemExit(2) from None
+        spec = CameraSpec(blur_sigma_px=values['blur_sigma_px'],
+                          noise_sigma=values['noise_sigma'],
+                          color=values['encoding'] == 'bgr8')
+        self._renderer = CameraRenderer(self.scene, truth.camera, spec, seed)
+        self._hand_eye = truth.hand_eye
+        self._rng = node_rng(seed, 5000)
+        self._frame = values['frame_id']
+        self._pose = None
+        self._stamp = None
+        self._image_pub = self.create_publisher(Image, '/camera/image_raw', SENSOR_QOS)
+        self._info_pub = self.create_publisher(CameraInfo, '/camera/camera_info', SENSOR_QOS)
+        self.create_subscription(PoseStamped, '/sim/tcp_pose_true', self._on_pose, SENSOR_QOS)
+        self._group = MutuallyExclusiveCallbackGroup()
+        self._timer = self.create_timer(1.0 / values['rate_hz'], self._publish,
+                                        callback_group=self._group)
+        self.add_post_set_parameters_callback(self._on_params)
+        self.get_logger().info(f'scene {self.scene.name!r}, {truth.camera.width}x'
+                               f'{truth.camera.height} {values["encoding"]} at '
+                               f'{values["rate_hz"]:g} Hz')
+
+    def _on_params(self, params) -> None:
+        for p in params:
+            if p.name == 'rate_hz':
+                self._timer.cancel()
+                self.destroy_timer(self._timer)
+                self._timer = self.create_timer(1.0 / p.value, self._publish,
+                                                callback_group=self._group)
+
+    def _on_pose(self, msg: PoseStamped) -> None:
+        pose = pose_from_msg(self, msg)
+        if pose is not None:
+            self._pose, self._stamp = pose, msg.header.stamp
+
+    def _publish(self) -> None:
+        if self._pose is None:
+            return
+        pose, stamp = self._pose, self._stamp
+        frame = self._renderer.render(pose @ self._hand_eye, self._rng)
+        n = self._nominal
+        self._image_pub.publish(array_to_image(frame, stamp, self._frame))
+        self._info_pub.publish(intrinsics_to_camera_info(n.camera_matrix, n.dist_coeffs, n.size,
+                                                         stamp, self._frame))
+
+
+def main(args=None) -> None:
+    """Run the sim_camera node."""
+    run_node(SimCameraNode, args, multi_threaded=True)
+
+
+if __name__ == '__main__':
+    main()

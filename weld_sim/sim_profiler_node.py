@@ -1,0 +1,94 @@
+"""sim_profiler: a scanCONTROL 2910-100 on the torch, publishing profiles as the driver does.
+
+Subscribes ``/sim/tcp_pose_true`` (PoseStamped, base, m; the true TCP from
+sim_robot) and ``/sim/deposits`` (the welder's deposit state); publishes
+``/scancontrol_pointcloud`` (PointCloud2, frame ``scancontrol``, the public
+driver's layout) at ``rate_hz`` of the node clock (sim time with
+use_sim_time). Each profile is rendered at the latest true pose through the
+TRUE hand-laser transform, stamped with that pose's stamp.
+"""
+
+from __future__ import annotations
+
+from geometry_msgs.msg import PoseStamped
+from rclpy.node import Node
+from sensor_msgs.msg import PointCloud2
+from std_msgs.msg import String
+
+from weld_core.conversions import profile_to_pointcloud2
+from weld_core.errors import WeldError
+from weld_core.node_runner import run_node
+from weld_core.qos import LATCHED_QOS, SENSOR_QOS
+from weld_sim.conversions import msg_to_deposits
+from weld_sim.node_common import node_rng, pose_from_msg, start_sim_node
+from weld_sim.params import Param
+from weld_sim.profiler_model import ProfilerModel, ProfilerSpec
+
+
+class SimProfilerNode(Node):
+    """The simulated laser line profiler."""
+
+    def __init__(self) -> None:
+        super().__init__('sim_profiler')
+        values, self.scene, truth, seed = start_sim_node(self, [
+            Param('rate_hz', 100.0, 'Profile rate in node-clock (sim) time, Hz', 1.0, 2000.0),
+            Param('frame_id', 'scancontrol', 'Frame of the published profiles', read_only=True),
+            Param('depth_noise_mm', 0.02, 'Depth noise standard deviation, mm', 0.0, 2.0,
+                  read_only=True),
+            Param('dropout_probability', 0.002, 'Chance of losing a valid point', 0.0, 0.5,
+                  read_only=True),
+            Param('outlier_probability', 0.001, 'Chance of a specular outlier per point',
+                  0.0, 0.5, read_only=True),
+        ])
+        spec = ProfilerSpec(depth_noise_mm=values['depth_noise_mm'],
+                            dropout_probability=values['dropout_probability'],
+                            outlier_probability=values['outlier_probability'])
+        self._model = ProfilerModel(self.scene, spec)
+        self._hand_laser = truth.hand_laser
+        self._rng = node_rng(seed, 2910)
+        self._frame = values['frame_id']
+        self._pose = None
+        self._stamp = None
+        self._deposits = None
+        self._pub = self.create_publisher(PointCloud2, '/scancontrol_pointcloud', SENSOR_QOS)
+        self.create_subscription(PoseStamped, '/sim/tcp_pose_true', self._on_pose, SENSOR_QOS)
+        self.create_subscription(String, '/sim/deposits', self._on_deposits, LATCHED_QOS)
+        self._timer = self.create_timer(1.0 / values['rate_hz'], self._publish)
+        self.add_post_set_parameters_callback(self._on_params)
+        self.get_logger().info(f'scene {self.scene.name!r} ({len(self.scene.joints)} joints), '
+                               f'{values["rate_hz"]:g} Hz, frame {self._frame!r}')
+
+    def _on_params(self, params) -> None:
+        for p in params:
+            if p.name == 'rate_hz':
+                self._timer.cancel()
+                self.destroy_timer(self._timer)
+                self._timer = self.create_timer(1.0 / p.value, self._publish)
+
+    def _on_pose(self, msg: PoseStamped) -> None:
+        pose = pose_from_msg(self, msg)
+        if pose is not None:
+            self._pose, self._stamp = pose, msg.header.stamp
+
+    def _on_deposits(self, msg: String) -> None:
+        try:
+            self._deposits = msg_to_deposits(msg, self.scene.name)
+        except WeldError as exc:
+            self.get_logger().error(f'ignoring /sim/deposits: {exc}')
+
+    def _publish(self) -> None:
+        if self._pose is None:
+            return
+        sensor = self._pose @ self._hand_laser
+        profile = self._model.render(sensor, self._deposits, self._rng)
+        self._pub.publish(profile_to_pointcloud2(profile.x_mm, profile.z_mm, self._stamp,
+                                                 self._frame, profile.intensity))
+
+
+def main(args=None) -> None:
+    """Run the sim_profiler node."""
+    run_node(SimProfilerNode, args)
+
+
+if __name__ == '__main__':
+    main()

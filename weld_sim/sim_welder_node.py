@@ -1,0 +1,155 @@
+"""sim_welder: the welding power source, its wire-touch input and bead deposition.
+
+Subscribes ``/sim/tcp_pose_true`` (PoseStamped, base, m). Publishes
+``/welder/state`` (WelderState: touching, arc, wire feed m/s, current A,
+voltage V) at ``state_rate_hz`` of the node clock; ``/sim/deposits`` (the
+deposit grids, latched, at most ``deposit_rate_hz`` when they change), which
+the profiler renders; and ``/sim/ground_truth`` (JSON, latched: scene truth and
+fill, for tests and benchmarks). Serves ``/welder/set_arc`` (SetArc): arc on
+only with the wire at the work and sane parameters, else success=false with
+the reason.
+
+While the arc is on, each true-pose update deposits the metal melted since the
+previous one (time from the pose stamps, i.e. sim time), so the bead follows
+the real motion, weaving included. The arc breaks (and is reported) when the
+wire tip moves more than ``arc_break_distance_mm`` from the work.
+"""
+
+from __future__ import annotations
+
+from geometry_msgs.msg import PoseStamped
+from rclpy.node import Node
+from std_msgs.msg import String
+
+from weld_core.conversions import stamp_to_seconds
+from weld_core.node_runner import run_node
+from weld_core.qos import LATCHED_QOS, SENSOR_QOS, STATE_QOS
+from weld_core.units import MM_PER_M
+from weld_interfaces.msg import WelderState
+from weld_interfaces.srv import SetArc
+from weld_sim.conversions import deposits_to_msg, ground_truth_to_msg
+from weld_sim.errors import ArcRefusedError
+from weld_sim.node_common import pose_from_msg, start_sim_node
+from weld_sim.params import Param
+from weld_sim.welder_model import PAPER_DEPOSITION_COEFFICIENT, WelderModel, WelderSpec
+
+_MAX_STEP_S = 0.1   # a longer gap between poses (a stall, a pause) deposits as one step
+
+
+class SimWelderNode(Node):
+    """The simulated welder and wire-touch input."""
+
+    def __init__(self) -> None:
+        super().__init__('sim_welder')
+        values, self.scene, truth, _ = start_sim_node(self, [
+            Param('state_rate_hz', 100.0, 'Rate of /welder/state in node-clock time, Hz',
+                  1.0, 1000.0),
+            Param('deposit_rate_hz', 10.0, 'Highest rate of /sim/deposits and /sim/ground_truth '
+                  'updates while welding, Hz', 0.1, 100.0),
+            Param('deposition_coefficient', PAPER_DEPOSITION_COEFFICIENT,
+                  'Deposited / melted wire volume (the paper a_H)', 0.5, 1.5, read_only=True),
+            Param('bead_width_mm', 6.0, 'Natural bead width without weaving, mm', 1.0, 30.0,
+                  read_only=True),
+            Param('arc_break_distance_mm', 15.0, 'The arc breaks when the wire tip is farther '
+                  'than this from the work, mm', 1.0, 100.0),
+        ])
+        spec = WelderSpec(wire_diameter_mm=truth.wire_diameter_mm, stickout_mm=truth.stickout_mm,
+                          deposition_coefficient=values['deposition_coefficient'],
+                          bead_width_mm=values['bead_width_mm'])
+        self._model = WelderModel(self.scene, spec, truth.wire_tip_offset_mm)
+        self._break_mm = values['arc_break_distance_mm']
+        self._arc = SetArc.Request()
+        self._touching = False
+        self._pose = None
+        self._last_t = None
+        self._published_revision = -1
+        self._state_pub = self.create_publisher(WelderState, '/welder/state', STATE_QOS)
+        self._deposit_pub = self.create_publisher(String, '/sim/deposits', LATCHED_QOS)
+        self._truth_pub = self.create_publisher(String, '/sim/ground_truth', LATCHED_QOS)
+        self.create_subscription(PoseStamped, '/sim/tcp_pose_true', self._on_pose, SENSOR_QOS)
+        self.create_service(SetArc, '/welder/set_arc', self._on_set_arc)
+        self._state_timer = self.create_timer(1.0 / values['state_rate_hz'], self._publish_state)
+        self._deposit_timer = self.create_timer(1.0 / values['deposit_rate_hz'],
+                                                self._publish_deposits)
+        self.add_post_set_parameters_callback(self._on_params)
+        self._publish_deposits(force=True)
+        self.get_logger().info(f'scene {self.scene.name!r}: wire {spec.wire_diameter_mm} mm, '
+                               f'stick-out {spec.stickout_mm} mm, a_H {spec.deposition_coefficient}')
+
+    def _on_params(self, params) -> None:
+        for p in params:
+            if p.name == 'state_rate_hz':
+                self.destroy_timer(self._state_timer)
+                self._state_timer = self.create_timer(1.0 / p.value, self._publish_state)
+            elif p.name == 'deposit_rate_hz':
+                self.destroy_timer(self._deposit_timer)
+                self._deposit_timer = self.create_timer(1.0 / p.value, self._publish_deposits)
+            elif p.name == 'arc_break_distance_mm':
+                self._break_mm = p.value
+
+    def _on_pose(self, msg: PoseStamped) -> None:
+        pose = pose_from_msg(self, msg)
+        if pose is None:
+            return
+        t = stamp_to_seconds(msg.header.stamp)
+        self._pose = pose
+        self._touching = self._model.touching(pose)
+        if self._arc.arc_on:
+            distance, _ = self._model.tip_distance_to_work_mm(pose)
+            if distance > self._break_mm:
+                self.get_logger().warning(f'arc broke: wire tip {distance:.1f} mm from the work')
+                self._arc = SetArc.Request()
+            elif self._last_t is not None and t > self._last_t:
+                dt = min(t - self._last_t, _MAX_STEP_S)
+                self._model.deposit_step(pose, self._arc.wire_feed_speed * MM_PER_M, dt)
+        self._last_t = t
+
+    def _on_set_arc(self, request: SetArc.Request, response: SetArc.Response):
+        if not request.arc_on:
+            self._arc = SetArc.Request()
+            response.success, response.message = True, 'arc off'
+            return response
+        if self._pose is None:
+            response.success, response.message = False, 'no TCP pose received yet'
+            return response
+        try:
+            sequence = self._model.check_arc_on(self._pose, request.wire_feed_speed * MM_PER_M,
+                                                request.current, request.voltage)
+        except ArcRefusedError as exc:
+            response.success, response.message = False, f'arc refused: {exc}'
+            self.get_logger().warning(response.message)
+            return response
+        self._model.reset_path()
+        self._arc = request
+        response.success = True
+        response.message = (f'arc on over joint {sequence}: {request.wire_feed_speed * 1000:.1f}'
+                            f' mm/s, {request.current:.0f} A, {request.voltage:.1f} V')
+        self.get_logger().info(response.message)
+        return response
+
+    def _publish_state(self) -> None:
+        msg = WelderState(touching=bool(self._touching), arc_on=bool(self._arc.arc_on),
+                          wire_feed_speed=float(self._arc.wire_feed_speed),
+                          current=float(self._arc.current), voltage=float(self._arc.voltage))
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.frame_id = 'tcp'
+        self._state_pub.publish(msg)
+
+    def _publish_deposits(self, force: bool = False) -> None:
+        revision = sum(g.revision for g in self._model.deposits.values())
+        if not force and revision == self._published_revision:
+            return
+        self._published_revision = revision
+        self._deposit_pub.publish(deposits_to_msg(self.scene.name, self._model.deposits))
+        truth = self.scene.ground_truth()
+        truth['fill'] = self._model.fill_summary()
+        self._truth_pub.publish(ground_truth_to_msg(truth))
+
+
+def main(args=None) -> None:
+    """Run the sim_welder node."""
+    run_node(SimWelderNode, args)
+
+
+if __name__ == '__main__':
+    main()
