@@ -91,7 +91,11 @@ class QrLocalizerNode(Node):
             floating_point_range=_float_range(0.0, 60.0)))
         self.add_on_set_parameters_callback(self._check_parameters)
 
-        self._hand_eye = self._load_hand_eye()
+        try:
+            self._hand_eye = self._load_hand_eye()
+        except WeldError as exc:
+            self.get_logger().fatal(f'cannot start: {exc}')
+            raise SystemExit(2) from exc
         self._lock = threading.Condition()
         self._image: Image | None = None
         self._image_count = 0
