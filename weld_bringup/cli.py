@@ -24,6 +24,7 @@ PLUGIN_MODULES = (
     'weld_scheduler.cli',
     'weld_bringup.bag_cli',
     'weld_bringup.job_cli',
+    'weld_bringup.up_cli',
 )
 
 

@@ -1,0 +1,46 @@
+# The real cell: `weld up cell`. Device drivers that are not this package's nodes
+# run beside it: the camera driver (publishing /camera/image_raw, /camera/camera_info),
+# the scanCONTROL ROS 2 driver (/scancontrol_pointcloud, frame scancontrol) and the
+# welder interface (/welder/state, /welder/set_arc). The KUKA controller talks RSI
+# to rsi_bridge over UDP (config/rsi/controller/RSI_EthernetConfig_*.xml).
+graph: cell
+description: real cell (KUKA over RSI, camera and scanCONTROL drivers), wall-clock time
+parameters:
+  use_sim_time: false
+env:
+  RCUTILS_COLORIZED_OUTPUT: '0'
+ready:
+  topics: [/rsi/state]
+  services: [/localization/localize, /angle_compensation/compensate, /planner/plan]
+  actions: [/rsi/move_linear, /touch_sensing/touch_sense, /sequencer/run_job]
+nodes:
+  - name: rsi_bridge
+    executable: rsi_bridge
+    parameters:
+      rsi_config: $(config)/rsi/controller/RSI_EthernetConfig_relative.xml
+      correction_mode: relative
+      robot_ip: ''               # set to the controller's address: -p rsi_bridge.robot_ip:=...
+    required: true
+  - name: qr_localizer
+    executable: qr_localizer
+    parameters:
+      hand_eye_file: $(config)/cell/hand_eye.yaml
+    restart: true
+  - name: touch_sensing
+    executable: touch_sensing
+    restart: true
+  # laser_profiler: not written yet (weld_laser/laser_profiler_node.py):
+  # - {name: laser_profiler, executable: laser_profiler, restart: true}
+  - name: angle_compensation
+    executable: angle_compensation
+    restart: true
+  - name: multipass_planner
+    executable: multipass_planner
+    parameters:
+      procedure_file: $(config)/wps/paper_table_3_8.yaml
+    restart: true
+  - name: sequencer
+    executable: sequencer
+    parameters:
+      procedure_file: $(config)/wps/paper_table_3_8.yaml
+    required: true
