@@ -53,6 +53,7 @@ data_files = [
     ('share/' + package_name, ['package.xml']),
 ]
 data_files += tree_data_files('config', os.path.join('share', package_name, 'config'))
+data_files.append(('share/' + package_name + '/launch', ['weld_bringup/launch/sim.launch.py']))
 
 setup(
     name=package_name,
