@@ -145,9 +145,9 @@ class HandEyeResult:
         """A YAML/JSON-friendly dict (the hand-eye file format)."""
         x, y, z, a, b, c = self.camera_in_tcp.to_kuka()
         return {
-            'parent_frame': 'tcp', 'child_frame': 'camera',
+            'parent': 'tcp', 'child': 'camera',
             'translation_mm': [x, y, z],
-            'quaternion_xyzw': [float(v) for v in self.camera_in_tcp.quaternion_xyzw],
+            'rotation_xyzw': [float(v) for v in self.camera_in_tcp.quaternion_xyzw],
             'kuka_abc_deg': [a, b, c],
             'method': self.method,
             'residual_translation_mm': self.translation_error_mm,
@@ -333,15 +333,17 @@ def resolve_records(records: list[PoseRecord], board: tuple[int, int] | None = N
 
 
 def write_hand_eye(path: str | os.PathLike, result: HandEyeResult) -> None:
-    """Write the hand-eye YAML atomically (``hand_eye:`` mapping of :meth:`HandEyeResult.to_dict`)."""
-    write_text_atomically(path, yaml.safe_dump({'hand_eye': result.to_dict()}, sort_keys=False))
+    """Write the hand-eye YAML atomically: the cell's format (config/cell/hand_eye.yaml:
+    parent, child, translation_mm, rotation_xyzw, kuka_abc_deg) plus method and residuals."""
+    write_text_atomically(path, yaml.safe_dump(result.to_dict(), sort_keys=False))
 
 
 def read_hand_eye(path: str | os.PathLike) -> Pose:
     """Read gHe from a hand-eye YAML.
 
-    Accepts a ``hand_eye`` (or top-level) mapping with ``translation_mm`` and
-    either ``quaternion_xyzw`` or ``kuka_abc_deg``, or a 4x4 ``matrix`` (mm).
+    Accepts the cell's format (top-level or under ``hand_eye``): ``translation_mm``
+    with ``rotation_xyzw`` (or ``quaternion_xyzw``) or ``kuka_abc_deg``, or a 4x4
+    ``matrix`` (mm).
 
     Raises:
         CalibrationError: Missing file or fields.
@@ -361,8 +363,9 @@ def read_hand_eye(path: str | os.PathLike) -> Pose:
             matrix = np.asarray(document['matrix'], dtype=float).reshape(4, 4)
             return Pose.from_matrix(matrix)
         translation = np.asarray(document['translation_mm'], dtype=float).reshape(3)
-        if 'quaternion_xyzw' in document:
-            return Pose(translation, np.asarray(document['quaternion_xyzw'], dtype=float))
+        for key in ('rotation_xyzw', 'quaternion_xyzw'):
+            if key in document:
+                return Pose(translation, np.asarray(document[key], dtype=float))
         a, b, c = (float(v) for v in document['kuka_abc_deg'])
         return Pose.from_kuka(*translation, a, b, c)
     except (KeyError, TypeError, ValueError) as exc:
