@@ -44,8 +44,9 @@ DEFAULT_PROCEDURE = 'config/wps/paper_table_3_8.yaml'
 class MultipassPlannerNode(Node):
     """The multi-pass planner node (one service, two latched topics)."""
 
-    def __init__(self) -> None:
-        super().__init__('multipass_planner')
+    def __init__(self, **node_kwargs) -> None:
+        """Create the node; ``node_kwargs`` go to rclpy's Node (e.g. ``context`` in tests)."""
+        super().__init__('multipass_planner', **node_kwargs)
         self.declare_parameter('procedure_file', DEFAULT_PROCEDURE, ParameterDescriptor(
             type=ParameterType.PARAMETER_STRING,
             description='Welding procedure (WPS) YAML; relative to the working directory, '
