@@ -90,6 +90,8 @@ def test_move_ends_on_target_at_set_speed(mode, fast):
     with Cell(mode, fast) as cell:
         handle = cell.move(target, speed_mm_s=speed, accel_mm_s2=500.0)
         assert handle.success, handle.message
+        steps = np.linalg.norm(np.diff([s[1] for s in cell.samples], axis=0), axis=1)
+        assert steps.max() <= speed * 0.004 * 1.001      # no catch-up jumps after late cycles
         time.sleep(0.05)
         position_error, rotation_error = _errors(cell, target)
         assert position_error < 0.01
@@ -166,8 +168,9 @@ def test_gap_in_robot_packets_resumes_without_jump():
         assert handle.done.wait(30.0) and handle.success, handle.message
         positions = np.array([s[1] for s in cell.samples])
         steps = np.linalg.norm(np.diff(positions, axis=0), axis=1)
-        # No jump: at most the one missed step made up (a reply late on the VM, HOLDON=0).
-        assert steps.max() <= 2 * 20.0 * 0.004 * 1.001
+        # No jump: the path waits for cycles the robot did not apply (late replies on
+        # the VM, the gap), so no step is ever larger than a cruise step.
+        assert steps.max() <= 20.0 * 0.004 * 1.001
         assert cell.robot.delay >= 40                  # the controller saw the gap as late cycles
         assert cell.robot.active
         position_error, _ = _errors(cell, target)

@@ -137,6 +137,7 @@ class RsiController:
             raise MoveRejected(f'correction mode {mode!r} is not one of {MODES}')
         self.mode = mode
         self.cycle_s = float(cycle_s)
+        self._cycle_ms = max(1, int(round(cycle_s * 1000)))
         self.limits = limits or SafetyLimits()
         self.rotation_speed_deg_s = float(rotation_speed_deg_s)
         self.format = sen_format(config)
@@ -338,16 +339,24 @@ class RsiController:
             self._duplicates += 1
             self.snapshot = self._snapshot(datagram, measured)
             return self.hold_reply(datagram.ipoc)
+        previous_ipoc = self._last_ipoc
         self._last_ipoc = datagram.ipoc
         delay = datagram.values.get('Delay.D')
         rsol = datagram.numbers('RSol', CARTESIAN_AXES)
         if not self._initialised:
             self._initialise(measured)
         else:
-            missed = isinstance(delay, float) and self._last_delay is not None and \
-                delay > self._last_delay
-            if self._gap or missed:
-                self._resync(measured)
+            unapplied = 0
+            if isinstance(delay, float) and self._last_delay is not None and \
+                    delay > self._last_delay:
+                # Late cycles the robot counted, minus its datagrams we never saw (IPOC
+                # gap): those are replies we sent that it did not apply.
+                lost = max(0, round((datagram.ipoc - previous_ipoc) / self._cycle_ms) - 1) \
+                    if previous_ipoc is not None else 0
+                unapplied = max(0, int(delay - self._last_delay) - lost)
+            if self._gap or unapplied or (isinstance(delay, float) and self._last_delay is not None
+                                          and delay > self._last_delay):
+                self._resync(measured, unapplied)
         self._gap = False
         self._last_delay = delay if isinstance(delay, float) else None
         self._drain(measured)
@@ -411,11 +420,19 @@ class RsiController:
         self.snapshot = self._snapshot(datagram, measured)
         return reply
 
-    def _resync(self, measured: tuple[float, ...]) -> None:
+    def _resync(self, measured: tuple[float, ...], unapplied: int = 0) -> None:
+        """Take RIst as the commanded pose after cycles the robot did not apply."""
+        if unapplied:
+            if self._handle is None and self._finishing is not None:
+                self._handle, self._finishing = self._finishing, None     # not there yet
+            if self._handle is not None:
+                self._handle.move.rewind(unapplied)
         meas_r, meas_p = frame_to_rp(measured)
         off_mm = float(np.linalg.norm(meas_p - self._cmd_p))
         off_deg = rotation_angle_deg(self._cmd_r.T @ meas_r)
-        if off_mm > _RESYNC_TOLERANCE_MM or off_deg > _RESYNC_TOLERANCE_DEG:
+        slack = 1 + unapplied
+        if off_mm > _RESYNC_TOLERANCE_MM + slack * self.limits.max_step_translation_mm or \
+                off_deg > _RESYNC_TOLERANCE_DEG + slack * self.limits.max_step_rotation_deg:
             # The robot is not where we left it (RSI restarted, moved by hand): start from it.
             self._abort_move(f'robot pose jumped by {off_mm:.3f} mm / {off_deg:.3f} deg '
                              'while the link was down', measured)

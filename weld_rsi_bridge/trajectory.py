@@ -237,6 +237,15 @@ class LinearMove:
         """Remaining straight-line distance to the target position, mm."""
         return self.length_mm * (1.0 - self.progress)
 
+    def rewind(self, cycles: int) -> int:
+        """Step back ``cycles`` samples (cycles the robot did not apply); returns how many.
+
+        The path waits for the robot instead of jumping ahead after late replies.
+        """
+        n = max(0, min(int(cycles), self._index))
+        self._index -= n
+        return n
+
     def cancel(self) -> None:
         """Decelerate to a stop from the current speed at the move's acceleration."""
         if self.cancelled or self.done:
