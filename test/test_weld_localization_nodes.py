@@ -93,7 +93,7 @@ def test_qr_localizer_returns_the_joints_in_sequence(ros_context, graph):
     add(FakeCamera(renderer.render(placements), ros_context))
     x, y, z, a, b, c = HAND_EYE.to_kuka()
     add(QrLocalizerNode(context=ros_context, parameter_overrides=[
-        Parameter('hand_eye_kuka', value=[x, y, z, a, b, c]),
+        Parameter('hand_eye_file', value=''), Parameter('hand_eye_kuka', value=[x, y, z, a, b, c]),
         Parameter('expected_normal_base', value=[0.0, 0.0, 0.0])]))
     client_node = add(Node('client', context=ros_context))
     latched = []

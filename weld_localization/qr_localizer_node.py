@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import threading
 import time
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -42,6 +43,7 @@ from weld_localization.hand_eye import read_hand_eye
 from weld_localization.localization import LocalizationSettings, PoseBuffer, localize_markers
 
 _MARKER_TYPES = ('qr', 'aruco', 'both')
+_REPO_CONFIG = Path(__file__).resolve().parents[1] / 'config'
 
 
 def _float_range(low: float, high: float) -> list[FloatingPointRange]:
@@ -64,9 +66,13 @@ class QrLocalizerNode(Node):
             description='OpenCV dictionary of ArUco/AprilTag markers; the id is the sequence'))
         self.declare_parameter('qr_detector', 'auto', ParameterDescriptor(
             description='QR detector: classic, aruco or auto (both, merged)'))
-        self.declare_parameter('hand_eye_file', '', ParameterDescriptor(
-            description='Hand-eye YAML (weld calibrate hand-eye); empty: use hand_eye_kuka',
-            read_only=True))
+        default_hand_eye = _REPO_CONFIG / 'cell' / 'hand_eye.yaml'
+        self.declare_parameter(
+            'hand_eye_file', str(default_hand_eye) if default_hand_eye.is_file() else '',
+            ParameterDescriptor(
+                description='Hand-eye YAML, camera in the TCP frame (config/cell/hand_eye.yaml, '
+                            'weld calibrate hand-eye); empty: use hand_eye_kuka',
+                read_only=True))
         self.declare_parameter('hand_eye_kuka', [0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
                                ParameterDescriptor(
             description='gHe, camera in the TCP frame: X Y Z (mm) A B C (deg), when no file',
@@ -176,6 +182,7 @@ class QrLocalizerNode(Node):
             return
         with self._lock:
             self._camera = (k, d)
+            self._lock.notify_all()
 
     def _on_pose(self, msg: PoseStamped) -> None:
         try:
@@ -195,7 +202,8 @@ class QrLocalizerNode(Node):
         with self._lock:
             seen = self._image_count
             deadline = time.monotonic() + timeout
-            while self._image_count == seen and self.context.ok():
+            # wait for an image newer than the call, and intrinsics to go with it
+            while (self._image_count == seen or self._camera is None) and self.context.ok():
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
                     break
