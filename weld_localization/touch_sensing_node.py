@@ -88,6 +88,10 @@ class TouchSensingNode(Node):
             description='Longest wait for a welder state after a move, s',
             floating_point_range=[FloatingPointRange(from_value=0.01, to_value=60.0,
                                                      step=0.0)]))
+        self.declare_parameter('touch_settle_s', 0.05, ParameterDescriptor(
+            description='After a move, use only welder states stamped this much later, s '
+                        '(the welder must have seen the final pose)',
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=5.0, step=0.0)]))
         self.add_on_set_parameters_callback(self._check_parameters)
         self._search_parameters()  # fail at start on an inconsistent set
 
@@ -95,6 +99,7 @@ class TouchSensingNode(Node):
         self._state_lock = threading.Condition()
         self._touching: bool | None = None
         self._state_count = 0
+        self._state_stamp_ns = 0
         self.create_subscription(WelderState, '/welder/state', self._on_welder, STATE_QOS,
                                  callback_group=self._group)
         self._move = ActionClient(self, MoveLinear, '/rsi/move_linear',
@@ -129,13 +134,21 @@ class TouchSensingNode(Node):
         with self._state_lock:
             self._touching = bool(msg.touching)
             self._state_count += 1
+            self._state_stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
             self._state_lock.notify_all()
 
-    def _touch_after(self, count: int) -> bool:
-        """The touch input from a state message newer than ``count``."""
+    def _touch_after(self, count: int, not_before_ns: int = 0) -> bool:
+        """The touch input from a state message newer than ``count``.
+
+        Args:
+            count: Messages already seen.
+            not_before_ns: Also require a stamp at or after this node-clock time
+                (ignored for unstamped states).
+        """
         deadline = time.monotonic() + self.get_parameter('touch_timeout_s').value
         with self._state_lock:
-            while self._state_count <= count:
+            while self._state_count <= count or (
+                    0 < self._state_stamp_ns < not_before_ns):
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
                     raise TouchSensingError('no /welder/state received: is the welder up?')
@@ -219,9 +232,10 @@ class TouchSensingNode(Node):
                                                                          move.z_mm]),
                           start.quaternion_xyzw)
             reached = self._move_to(target)
+            settle_ns = int(self.get_parameter('touch_settle_s').value * 1e9)
             with self._state_lock:
                 count = self._state_count
-            touching = self._touch_after(count)
+            touching = self._touch_after(count, self.get_clock().now().nanoseconds + settle_ns)
             offset = joint_rotation.T @ (reached.position_mm - start.position_mm)
             search.report(touching, float(offset[0]), float(offset[2]))
             feedback.touches = len(search.touches_mm)
