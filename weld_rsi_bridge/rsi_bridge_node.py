@@ -66,8 +66,9 @@ _LIMIT_PARAMETERS = {
 class RsiBridgeNode(Node):
     """The PC side of KUKA RSI as a ROS 2 node (see the module docstring)."""
 
-    def __init__(self) -> None:
-        super().__init__('rsi_bridge')
+    def __init__(self, **kwargs) -> None:
+        """Create the node; ``kwargs`` go to :class:`rclpy.node.Node` (context, parameter_overrides)."""
+        super().__init__('rsi_bridge', **kwargs)
         sys.setswitchinterval(SWITCH_INTERVAL_S)     # see udp_server: replies must not wait for the GIL
         self._declare_parameters()
         config_path = self.get_parameter('rsi_config').value

@@ -44,10 +44,11 @@ DEFAULT_START = [350.0, 200.0, 150.0, 0.0, 90.0, 0.0]
 class SimRobotNode(Node):
     """The simulated RSI controller as a node (see the module docstring)."""
 
-    def __init__(self) -> None:
-        super().__init__('sim_robot')
+    def __init__(self, **kwargs) -> None:
+        """Create the node; ``kwargs`` go to :class:`rclpy.node.Node` (context, parameter_overrides)."""
+        super().__init__('sim_robot', **kwargs)
         self._declare_parameters()
-        p = {name: self.get_parameter(name).value for name in self._parameters}
+        p = {name: self.get_parameter(name).value for name in self._declared_names}
         config = load_rsi_config(p['rsi_config'])
         if len(p['start_pose']) != 6:
             raise ValueError('parameter start_pose needs 6 values: X, Y, Z mm, A, B, C deg')
@@ -80,7 +81,7 @@ class SimRobotNode(Node):
             f'{"fast mode" if self._fast else "real time"}), RSI started at {p["start_pose"]}')
 
     def _declare_parameters(self) -> None:
-        self._parameters = []
+        self._declared_names = []
 
         def declare(name, default, description, read_only=True, value_range=None):
             descriptor = ParameterDescriptor(description=description, read_only=read_only)
@@ -92,7 +93,7 @@ class SimRobotNode(Node):
                     descriptor.integer_range = [IntegerRange(
                         from_value=int(value_range[0]), to_value=int(value_range[1]), step=1)]
             self.declare_parameter(name, default, descriptor)
-            self._parameters.append(name)
+            self._declared_names.append(name)
 
         declare('rsi_config', DEFAULT_CONFIG, 'RSI_EthernetConfig.xml of the controller')
         declare('correction_mode', 'relative', 'RSI_ON mode: relative or absolute')
