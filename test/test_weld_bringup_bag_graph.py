@@ -164,6 +164,8 @@ def test_cli_play_into_a_subscriber_with_clock(ros_context, tmp_path):
     try:
         _spin_until(executor, lambda: len(received) >= 40 and latched, 40.0)
         player.wait(timeout=20)
+        # /clock and the text topic are separate subscriptions: drain what is still queued.
+        _spin_until(executor, lambda: clocks and max(clocks) == t0 + 39 * 10_000_000, 5.0)
     finally:
         if player.poll() is None:
             player.kill()
