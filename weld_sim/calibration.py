@@ -22,7 +22,8 @@ Files (all mm and degrees, as a welding engineer writes them):
 
 The true mount (designed, physically sensible for a KR3 torch bracket): the
 camera looks along the wire (+X of tcp) from 340 mm up the torch axis, 30 mm
-to the side over the marker and 30 mm behind, so that at the initial pose
+to the side over the marker (-Y of tcp) and 30 mm ahead (+Z of tcp), so that at
+the initial pose
 (KUKA A 90, B 80, C 0 in {W}, torch at the {W} origin) the 60.1 mm code is
 about 340 mm away and fully in view; the profiler's laser plane is 30 mm ahead
 of the wire along the travel direction (+Z of tcp), the sensor 250 mm up the
@@ -106,7 +107,7 @@ class CellCalibration:
     camera: CameraIntrinsics = field(default_factory=CameraIntrinsics)
     hand_eye: Pose = field(default_factory=lambda: Pose.from_matrix(homogeneous(
         np.array([[0.0, 0.0, 1.0], [0.0, -1.0, 0.0], [1.0, 0.0, 0.0]]),
-        [-340.0, -30.0, -30.0])))
+        [-340.0, -30.0, 30.0])))
     hand_laser: Pose = field(default_factory=lambda: Pose.from_matrix(homogeneous(
         np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]),
         [-250.0, 0.0, 30.0])))

@@ -148,6 +148,12 @@ class Joint:
         corners = np.array([[-w, 0.0, 0.0], [w, 0.0, 0.0], [w, length, 0.0], [-w, length, 0.0]])
         return self.seam_pose.transform_points(corners)[:, :2]
 
+    def lowest_z_mm(self) -> float:
+        """Base z of the lowest corner of the backing's bottom, mm (the table is below)."""
+        w, length, bt = self.plate_width_mm, self.groove.length_mm, self.backing_thickness_mm
+        corners = np.array([[x, y, -bt] for x in (-w, w) for y in (0.0, length)])
+        return float(self.seam_pose.transform_points(corners)[:, 2].min())
+
     def bounds_in_seam_mm(self) -> tuple[np.ndarray, np.ndarray]:
         """Axis-aligned box of the solid in {S}: (min xyz, max xyz), mm (room for a cap above)."""
         top = self.groove.thickness_mm + max(self.groove.misalignment_mm, 0.0)
@@ -399,9 +405,11 @@ def scene_from_dict(data: Any, seed: int | None = None, source: str = '<dict>') 
                                *QR_EDGE_RANGE_MM),
             qr_edge_gap_mm=_number(qr_raw, 'edge_gap_mm', f'{path}.qr', 3.0, 0.0, 20.0),
             qr_error=qr_error, qr_payload=payload))
-    lowest = min(float(j.seam_pose.transform_points(
-        np.array([[0.0, 0.0, -j.backing_thickness_mm]]))[0, 2]) for j in joints)
+    lowest = min(j.lowest_z_mm() for j in joints)
     table = _number(header, 'table_z_mm', 'scene', lowest - 5.0, -3000.0, 3000.0)
+    if table > lowest + 1e-9:
+        raise SceneError(f'scene.table_z_mm={table}: above the lowest backing corner '
+                         f'z = {lowest:.1f} mm')
     scene = Scene(name=name, seed=seed, joints=tuple(joints), table_z_mm=table)
     validate_scene(scene, reach)
     return scene
@@ -507,6 +515,5 @@ def random_scene(seed: int, n_joints: int = 1, max_angle_deg: float = 10.0,
         except SceneError:
             continue
         joints.append(joint)
-    lowest = min(float(j.seam_pose.transform_points(
-        np.array([[0.0, 0.0, -j.backing_thickness_mm]]))[0, 2]) for j in joints)
+    lowest = min(j.lowest_z_mm() for j in joints)
     return Scene(f'random_{seed}', seed, tuple(joints), lowest - 5.0)

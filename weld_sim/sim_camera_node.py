@@ -37,8 +37,9 @@ from weld_sim.params import Param
 class SimCameraNode(Node):
     """The simulated eye-in-hand camera."""
 
-    def __init__(self) -> None:
-        super().__init__('sim_camera')
+    def __init__(self, **kwargs) -> None:
+        """Create the node; kwargs go to rclpy's Node (context, parameter_overrides)."""
+        super().__init__('sim_camera', **kwargs)
         values, self.scene, truth, seed = start_sim_node(self, [
             Param('rate_hz', 2.0, 'Frame rate in node-clock (sim) time, Hz', 0.05, 30.0),
             Param('frame_id', 'camera', 'Optical frame of the images', read_only=True),

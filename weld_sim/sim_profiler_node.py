@@ -28,8 +28,9 @@ from weld_sim.profiler_model import ProfilerModel, ProfilerSpec
 class SimProfilerNode(Node):
     """The simulated laser line profiler."""
 
-    def __init__(self) -> None:
-        super().__init__('sim_profiler')
+    def __init__(self, **kwargs) -> None:
+        """Create the node; kwargs go to rclpy's Node (context, parameter_overrides)."""
+        super().__init__('sim_profiler', **kwargs)
         values, self.scene, truth, seed = start_sim_node(self, [
             Param('rate_hz', 100.0, 'Profile rate in node-clock (sim) time, Hz', 1.0, 2000.0),
             Param('frame_id', 'scancontrol', 'Frame of the published profiles', read_only=True),

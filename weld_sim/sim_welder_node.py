@@ -39,8 +39,9 @@ _MAX_STEP_S = 0.1   # a longer gap between poses (a stall, a pause) deposits as 
 class SimWelderNode(Node):
     """The simulated welder and wire-touch input."""
 
-    def __init__(self) -> None:
-        super().__init__('sim_welder')
+    def __init__(self, **kwargs) -> None:
+        """Create the node; kwargs go to rclpy's Node (context, parameter_overrides)."""
+        super().__init__('sim_welder', **kwargs)
         values, self.scene, truth, _ = start_sim_node(self, [
             Param('state_rate_hz', 100.0, 'Rate of /welder/state in node-clock time, Hz',
                   1.0, 1000.0),

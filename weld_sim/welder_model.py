@@ -8,8 +8,10 @@ the current bin when the torch stands still), so a steady pass leaves a bead of
 cross-section ``area = pi d^2 / 4 * wire_feed / travel_speed * a_H``. Across
 the seam the metal of a step is spread over ``bead_width_mm`` around the TCP's
 lateral position and flows to the lowest part of the surface below it (a
-water-level fill of that window), which is how weaving widens a bead (the TCP
-itself weaves) and how the root gap and the groove's corners fill first.
+water-level fill of that window); a pool taller than ``max_bead_height_mm``
+that is not held by higher ground spreads sideways until the groove walls
+hold it. So weaving widens a bead (the TCP itself weaves), the root gap and the
+groove's corners fill first, and a layer ends flat between the walls.
 
 Touch: the welding wire is a segment from the contact tip to the wire tip
 (``stickout_mm`` along +X of the true tool frame); it touches when any point of
@@ -40,6 +42,8 @@ class WelderSpec:
         stickout_mm: Contact tip to wire tip, mm.
         deposition_coefficient: Deposited / melted volume (paper a_H 1.03).
         bead_width_mm: Natural width of a bead without weaving, mm.
+        max_bead_height_mm: Tallest bead surface tension holds on open ground;
+            a taller pool spreads sideways until walls contain it, mm.
         touch_tolerance_mm: A wire this close to a surface touches, mm.
         arc_start_distance_mm: Arc-on is refused when the wire tip is farther
             than this from the work, mm.
@@ -52,6 +56,7 @@ class WelderSpec:
     stickout_mm: float = 15.0
     deposition_coefficient: float = PAPER_DEPOSITION_COEFFICIENT
     bead_width_mm: float = 6.0
+    max_bead_height_mm: float = 3.0
     touch_tolerance_mm: float = 0.05
     arc_start_distance_mm: float = 8.0
     wire_feed_range_mm_s: tuple[float, float] = (10.0, 400.0)
@@ -116,6 +121,7 @@ class WelderModel:
         self.spec = spec or WelderSpec()
         self.wire_tip_offset_mm = np.asarray(wire_tip_offset_mm, dtype=float)
         self.deposits = {j.sequence: DepositGrid.for_joint(j) for j in scene.joints}
+        self._seam_inv = {j.sequence: j.seam_pose.inverse().to_matrix() for j in scene.joints}
         self._last_tip: np.ndarray | None = None
 
     # --- geometry ------------------------------------------------------------------
@@ -126,13 +132,18 @@ class WelderModel:
         along = np.linspace(-self.spec.stickout_mm, 0.0, samples)
         local = np.stack([tip[0] + along, np.full(samples, tip[1]), np.full(samples, tip[2])],
                          axis=1)
-        return tcp_pose.transform_points(local)
+        m = tcp_pose.to_matrix()
+        return local @ m[:3, :3].T + m[:3, 3]
+
+    def _to_seam(self, sequence: int, points_base_mm: np.ndarray) -> np.ndarray:
+        m = self._seam_inv[sequence]
+        return np.asarray(points_base_mm, dtype=float).reshape(-1, 3) @ m[:3, :3].T + m[:3, 3]
 
     def touching(self, tcp_pose: Pose) -> bool:
         """Whether the wire touches any workpiece surface at a true TCP pose (base, mm)."""
         pts = self.wire_points_base_mm(tcp_pose)
         for joint in self.scene.joints:
-            local = joint.seam_pose.inverse().transform_points(pts)
+            local = self._to_seam(joint.sequence, pts)
             if np.any(inside_solid(joint, self.deposits[joint.sequence], local,
                                    self.spec.touch_tolerance_mm)):
                 return True
@@ -148,7 +159,7 @@ class WelderModel:
         tip = self.wire_points_base_mm(tcp_pose, 2)[-1]
         best = (math.inf, None)
         for joint in self.scene.joints:
-            p = joint.seam_pose.inverse().transform_points(tip[None])[0]
+            p = self._to_seam(joint.sequence, tip)[0]
             h = surface_height_mm(joint, self.deposits[joint.sequence], p[0:1], p[1:2])[0]
             if np.isfinite(h) and abs(p[2] - h) < abs(best[0]):
                 best = (float(p[2] - h), joint.sequence)
@@ -205,8 +216,7 @@ class WelderModel:
         if volume <= 0.0:
             return None
         for joint in self.scene.joints:
-            inv = joint.seam_pose.inverse()
-            p0, p1 = inv.transform_points(np.stack([previous, tip]))
+            p0, p1 = self._to_seam(joint.sequence, np.stack([previous, tip]))
             if not (-joint.plate_width_mm <= p1[0] <= joint.plate_width_mm
                     and 0.0 <= p1[1] <= joint.groove.length_mm):
                 continue
@@ -243,20 +253,33 @@ class WelderModel:
                 weights = np.ones(bins.size)
             weights = weights / weights.sum()
         x = grid.x_mm
-        window = np.abs(x - x_center_mm) <= self.spec.bead_width_mm / 2.0
-        if not np.any(window):
-            window[np.argmin(np.abs(x - x_center_mm))] = True
+        nx = x.size
+        centre = int(np.clip(np.rint((x_center_mm - grid.x0_mm) / grid.dx_mm), 0, nx - 1))
+        half_bins = max(0, int(round(self.spec.bead_width_mm / 2.0 / grid.dx_mm)))
         for b, w in zip(bins, weights):
             area = volume_mm3 * w / grid.dy_mm
             y = (b + 0.5) * grid.dy_mm
-            walls = wall_height_mm(joint, x[window], np.full(int(window.sum()), y))
-            row = grid.top_mm[b, window]
+            walls = wall_height_mm(joint, x, np.full(nx, y))
+            row = grid.top_mm[b]
             surface = np.where(np.isfinite(row), np.fmax(walls, row), walls)
-            level = water_fill(surface, area, grid.dx_mm)
-            wet = surface < level
-            new_row = grid.top_mm[b].copy()
-            idx = np.flatnonzero(window)[wet]
-            new_row[idx] = level
+            surface = np.where(np.isnan(surface), np.inf, surface)
+            lo, hi = max(centre - half_bins, 0), min(centre + half_bins + 1, nx)
+            while True:
+                level = water_fill(surface[lo:hi], area, grid.dx_mm)
+                # the pool spreads while it is neither held by higher ground at both
+                # edges nor low enough for surface tension to hold the bead
+                spill_lo = lo > 0 and surface[lo] < level
+                spill_hi = hi < nx and surface[hi - 1] < level
+                tall = level - surface[lo:hi].min() > self.spec.max_bead_height_mm
+                if not ((spill_lo or spill_hi) and tall):
+                    break
+                grow = max(1, (hi - lo) // 8)       # widen in steps: few passes per bin
+                lo = max(lo - grow, 0) if spill_lo else lo
+                hi = min(hi + grow, nx) if spill_hi else hi
+            wet = np.zeros(nx, dtype=bool)
+            wet[lo:hi] = surface[lo:hi] < level
+            new_row = row.copy()
+            new_row[wet] = level
             grid.top_mm[b] = new_row
             grid.area_mm2[b] += area
         grid.revision += 1

@@ -164,11 +164,27 @@ def surface_height_mm(joint: Joint, deposit: DepositGrid | None, x_mm: np.ndarra
     h = wall_height_mm(joint, x, y)
     if deposit is None or deposit.is_empty():
         return h
-    ix = np.rint((x - deposit.x0_mm) / deposit.dx_mm).astype(int)
-    inside = (ix >= 0) & (ix < deposit.top_mm.shape[1])
-    top = np.full(x.shape, np.nan)
-    top[inside] = deposit.top_mm[deposit.y_index(y[inside]), ix[inside]]
-    return np.where(np.isfinite(top) & ~np.isnan(h), np.fmax(h, top), h)
+    # between two bin centres of which one holds metal above the wall, the surface
+    # is the straight line between their tops (as cross_section_segments draws it)
+    nx = deposit.top_mm.shape[1]
+    pos = (x - deposit.x0_mm) / deposit.dx_mm
+    i0 = np.floor(pos).astype(int)
+    inside = (i0 >= 0) & (i0 < nx - 1) & ~np.isnan(h)
+    if not np.any(inside):
+        return h
+    xi, yi, i0i = x[inside], y[inside], i0[inside]
+    rows = deposit.y_index(yi)
+    centre0 = deposit.x0_mm + i0i * deposit.dx_mm
+    centre1 = centre0 + deposit.dx_mm
+    w0, w1 = wall_height_mm(joint, centre0, yi), wall_height_mm(joint, centre1, yi)
+    t0, t1 = deposit.top_mm[rows, i0i], deposit.top_mm[rows, i0i + 1]
+    a0 = np.isfinite(t0) & (t0 > w0 + 1e-9)
+    a1 = np.isfinite(t1) & (t1 > w1 + 1e-9)
+    frac = (xi - centre0) / deposit.dx_mm
+    lerp = np.where(a0, t0, w0) * (1.0 - frac) + np.where(a1, t1, w1) * frac
+    out = h.copy()
+    out[inside] = np.where(a0 | a1, np.fmax(lerp, h[inside]), h[inside])
+    return out
 
 
 def inside_solid(joint: Joint, deposit: DepositGrid | None, points_s_mm: np.ndarray,

@@ -2,6 +2,6 @@
 # python -m weld_sim.calibration --seed 2022. Units mm, deg, px.
 parent: tcp
 child: camera
-translation_mm: [-339.965756, -29.374824, -31.272395]
+translation_mm: [-339.965756, -29.374824, 28.727605]
 rotation_xyzw: [0.707352003, -0.002066583, 0.706857315, 0.001268608]
 kuka_abc_deg: [-58.339129, -89.923925, -121.931117]
