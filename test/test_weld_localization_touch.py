@@ -58,16 +58,27 @@ def test_finds_the_groove_and_never_drags_the_wire():
     assert lateral == [-5.0 * k for k in range(1, len(lateral) + 1)]
 
 
-@settings(max_examples=40, deadline=None)
-@given(gap=st.floats(0.5, 8.0), standoff=st.floats(5.0, 25.0),
-       thickness=st.floats(6.0, 25.0), angle=st.floats(40.0, 90.0))
+@settings(max_examples=300, deadline=None)
+@given(gap=st.floats(0.5, 4.5), standoff=st.floats(5.0, 25.0),
+       thickness=st.floats(8.0, 25.0), angle=st.floats(60.0, 90.0))
 def test_groove_found_over_many_geometries(gap, standoff, thickness, angle):
+    # the design envelope of Algorithm 1 with its defaults: the marker edge within one
+    # lateral step of the groove, and a groove opening of at least two lateral steps
     groove = VGroove(thickness, angle, 2.0, 1.0)
     search = TouchSearch(TouchSensingParameters())
     run(search, lambda x: surface_z(x, standoff, gap, groove))
     assert search.status == 'found', search.message
     x, z = search.groove_point_mm
     assert z < -standoff - 2.0
+
+
+def test_too_narrow_groove_is_a_clear_failure_not_a_wrong_point():
+    # 5.6 mm opening: the 5 mm steps land on the shallow bevel, the 3 mm probe steps
+    # hide the 2.75 mm drop, and the next step is on the far plate
+    groove = VGroove(6.0, 40.0, 2.0, 1.0)
+    search = TouchSearch(TouchSensingParameters(max_lateral_mm=30.0))
+    run(search, lambda x: surface_z(x, 5.0, 4.0, groove))
+    assert search.status == 'failed' and 'lateral travel' in search.message
 
 
 def test_tilted_plate_uses_the_larger_threshold():
