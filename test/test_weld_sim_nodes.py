@@ -1,0 +1,168 @@
+"""sim_profiler, sim_camera and sim_welder as real rclpy nodes on sim time.
+
+A helper node plays sim_robot: it publishes /clock and /sim/tcp_pose_true (the
+torch at the paper's initial pose over joint 1). The test checks what comes out
+over DDS: a PointCloud2 in the scanCONTROL driver's layout, an image and the
+nominal CameraInfo, the welder's state and service, and the latched ground
+truth with the fill after a short weld.
+"""
+
+import json
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+from geometry_msgs.msg import PoseStamped
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+from std_msgs.msg import String
+
+from weld_core.conversions import pointcloud2_to_profile, pose_to_stamped, seconds_to_stamp
+from weld_core.frames import Pose
+from weld_core.qos import LATCHED_QOS, SENSOR_QOS, STATE_QOS
+from weld_interfaces.msg import WelderState
+from weld_interfaces.srv import SetArc
+from weld_sim.calibration import load_cell
+from weld_sim.scene import load_scene
+from weld_sim.sim_camera_node import SimCameraNode
+from weld_sim.sim_profiler_node import SimProfilerNode
+from weld_sim.sim_welder_node import SimWelderNode
+
+REPO = Path(__file__).resolve().parents[1]
+SCENE = REPO / 'config' / 'scenes' / 'paper_three_joints.yaml'
+
+pytestmark = pytest.mark.slow
+
+
+def wait_for(predicate, timeout_s=60.0):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.02)
+    return False
+
+
+class FakeRobot(Node):
+    """Publishes /clock and the true TCP pose, stepping sim time by 10 ms."""
+
+    def __init__(self, context, start_pose: Pose):
+        super().__init__('fake_sim_robot', context=context)
+        self.clock_pub = self.create_publisher(Clock, '/clock', 10)
+        self.pose_pub = self.create_publisher(PoseStamped, '/sim/tcp_pose_true', STATE_QOS)
+        self.pose = start_pose
+        self.t = 100.0
+        self.sent = set()
+        self.lock = threading.Lock()
+
+    def step(self, pose=None):
+        with self.lock:
+            if pose is not None:
+                self.pose = pose
+            self.t += 0.01
+            stamp = seconds_to_stamp(self.t)
+            self.clock_pub.publish(Clock(clock=stamp))
+            self.pose_pub.publish(pose_to_stamped(self.pose, 'base', stamp))
+            self.sent.add((stamp.sec, stamp.nanosec))
+
+
+def test_sim_nodes_publish_over_dds_on_sim_time(ros_context):
+    scene = load_scene(SCENE)
+    joint = scene.joint(1)
+    start = joint.qr_pose() @ Pose.from_kuka(0.0, 0.0, 0.0, 90.0, 80.0, 0.0)
+    common = [Parameter('use_sim_time', value=True), Parameter('scene_file', value=str(SCENE)),
+              Parameter('seed', value=3)]
+    profiler = SimProfilerNode(context=ros_context, parameter_overrides=common)
+    camera = SimCameraNode(context=ros_context,
+                           parameter_overrides=common + [Parameter('rate_hz', value=5.0)])
+    welder = SimWelderNode(context=ros_context,
+                           parameter_overrides=common + [Parameter('deposit_rate_hz', value=20.0)])
+    robot = FakeRobot(ros_context, start)
+    probe = Node('probe', context=ros_context)
+    got = {'cloud': [], 'image': [], 'info': [], 'state': [], 'truth': []}
+    probe.create_subscription(PointCloud2, '/scancontrol_pointcloud',
+                              lambda m: got['cloud'].append(m), SENSOR_QOS)
+    probe.create_subscription(Image, '/camera/image_raw', lambda m: got['image'].append(m),
+                              SENSOR_QOS)
+    probe.create_subscription(CameraInfo, '/camera/camera_info', lambda m: got['info'].append(m),
+                              SENSOR_QOS)
+    probe.create_subscription(WelderState, '/welder/state', lambda m: got['state'].append(m),
+                              STATE_QOS)
+    probe.create_subscription(String, '/sim/ground_truth', lambda m: got['truth'].append(m),
+                              LATCHED_QOS)
+    arc = probe.create_client(SetArc, '/welder/set_arc')
+    executor = MultiThreadedExecutor(num_threads=4, context=ros_context)
+    for n in (profiler, camera, welder, robot, probe):
+        executor.add_node(n)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    stop = threading.Event()
+
+    def run_clock():
+        while not stop.is_set():
+            robot.step()
+            time.sleep(0.01)
+
+    clock_thread = threading.Thread(target=run_clock, daemon=True)
+    clock_thread.start()
+    try:
+        assert wait_for(lambda: got['cloud'] and got['image'] and got['info'] and got['state']
+                        and got['truth']), {k: len(v) for k, v in got.items()}
+
+        cloud = got['cloud'][-1]
+        assert cloud.header.frame_id == 'scancontrol'
+        assert (cloud.height, cloud.width, cloud.point_step) == (1, 1280, 32)
+        assert [f.name for f in cloud.fields] == ['x', 'y', 'z', 'intensity']
+        with robot.lock:
+            assert (cloud.header.stamp.sec, cloud.header.stamp.nanosec) in robot.sent
+        x, z = pointcloud2_to_profile(cloud)
+        assert np.isfinite(z).sum() > 1000
+        assert 190.0 <= np.nanmin(z) and np.nanmax(z) <= 455.0
+
+        image = got['image'][-1]
+        assert (image.width, image.height, image.encoding) == (2448, 2048, 'mono8')
+        with robot.lock:
+            assert (image.header.stamp.sec, image.header.stamp.nanosec) in robot.sent
+        nominal = load_cell(REPO / 'config' / 'cell')
+        np.testing.assert_allclose(np.array(got['info'][-1].k).reshape(3, 3),
+                                   nominal.camera.camera_matrix)
+
+        truth = json.loads(got['truth'][-1].data)
+        assert [j['sequence'] for j in truth['joints']] == [1, 2, 3]
+        assert truth['fill'][0]['deposited_length_mm'] == 0.0
+
+        assert arc.wait_for_service(timeout_sec=10.0)
+        bad = arc.call_async(SetArc.Request(arc_on=True, wire_feed_speed=0.07663, current=900.0,
+                                            voltage=21.9))
+        assert wait_for(bad.done, 20.0)
+        assert not bad.result().success and 'current' in bad.result().message
+        good = arc.call_async(SetArc.Request(arc_on=True, wire_feed_speed=0.07663,
+                                             current=144.0, voltage=21.9))
+        assert wait_for(good.done, 20.0)
+        assert good.result().success, good.result().message
+        # weld 10 mm along the seam (+Y of {W}) at 5 mm/s of sim time
+        stop.set()
+        clock_thread.join()
+        along = joint.qr_pose().rotation[:, 1]
+        for k in range(200):
+            robot.step(Pose(start.position_mm + along * 0.05 * k, start.quaternion_xyzw))
+            time.sleep(0.005)
+        assert wait_for(lambda: got['state'] and got['state'][-1].arc_on, 20.0)
+        assert wait_for(lambda: json.loads(got['truth'][-1].data)['fill'][0]
+                        ['deposited_length_mm'] >= 8.0, 30.0)
+        fill = json.loads(got['truth'][-1].data)['fill'][0]
+        assert fill['deposited_area_mm2_max'] > 10.0
+    finally:
+        stop.set()
+        clock_thread.join(timeout=10.0)
+        time.sleep(0.2)          # let callbacks already taken by the executor finish
+        executor.shutdown()
+        spinner.join(timeout=10.0)
+        for n in (profiler, camera, welder, robot, probe):
+            n.destroy_node()
