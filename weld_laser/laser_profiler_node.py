@@ -1,0 +1,437 @@
+"""Node ``laser_profiler``: per-profile groove features and the seam scan action.
+
+Subscribes:
+    ``/scancontrol_pointcloud`` (sensor_msgs/PointCloud2, SENSOR_QOS): profiles.
+    ``/rsi/tcp_pose`` (geometry_msgs/PoseStamped, base, STATE_QOS): TCP poses.
+Publishes:
+    ``/laser/profile_features`` (weld_interfaces/GrooveProfile): every profile.
+    ``/laser/seam_path`` (nav_msgs/Path, base, LATCHED_QOS): the last scan's seam.
+Action server:
+    ``/laser/scan_seam`` (weld_interfaces/action/ScanSeam): drives the TCP along
+    +Y of the goal's seam frame (and back) through ``/rsi/move_linear``, tags
+    each profile with the TCP pose at its stamp, and returns the aggregated
+    groove features, start/end points, length and seam path.
+
+The TCP pose during a scan is ``seam_frame @ Y(s) @ tcp_in_seam`` with
+``tcp_in_seam`` a parameter (KUKA X, Y, Z mm, A, B, C deg; default the paper's
+A 90, B 80, C 0 at 30 mm above the seam line). The hand-laser transform
+(tcp -> scancontrol) comes from ``hand_laser_file`` (config/cell/hand_laser.yaml
+format) or, when that is empty, from ``hand_laser_xyz_mm`` and
+``hand_laser_quat_xyzw``.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from pathlib import Path as FilePath
+
+import numpy as np
+import yaml
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rclpy.action import ActionClient, ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.node import Node
+from sensor_msgs.msg import PointCloud2
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Path
+
+from weld_core.conversions import (ConversionError, msg_to_pose, pointcloud2_to_profile,
+                                   pose_to_stamped, stamp_to_seconds)
+from weld_core.errors import WeldError
+from weld_core.frames import Pose
+from weld_core.node_runner import run_node
+from weld_core.qos import LATCHED_QOS, SENSOR_QOS, STATE_QOS
+from weld_interfaces.action import MoveLinear, ScanSeam
+from weld_interfaces.msg import GrooveProfile
+from weld_laser.conversions import profile_to_msg, scan_to_features_msg, seam_path_to_msg
+from weld_laser.profile_features import ExtractionParams, extract_profile_features
+from weld_laser.seam_scan import (PoseBuffer, PoseInterpolationError, SeamScanError,
+                                  TaggedProfile, cross_section_profile, evaluate_scan,
+                                  tag_profile)
+
+MM = 1e-3
+
+
+def _float_range(low: float, high: float) -> list[FloatingPointRange]:
+    return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
+
+
+class LaserProfilerNode(Node):
+    """Groove features per profile and the seam scan action."""
+
+    def __init__(self, **kwargs) -> None:
+        """Create the node; ``kwargs`` go to :class:`rclpy.node.Node` (e.g. ``context``)."""
+        super().__init__('laser_profiler', **kwargs)
+        self._declare_parameters()
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._hand_laser = self._load_hand_laser()
+        self._group = ReentrantCallbackGroup()
+        self._lock = threading.Lock()
+        self._poses = PoseBuffer(max_extrapolation_s=0.05)
+        # profiles waiting for a TCP pose: (stamp_s, (x, z), stamp msg, recording, direction)
+        self._pending: list[tuple] = []
+        self._recording: list[TaggedProfile] | None = None
+        self._reference: Pose | None = None
+        self.last_scan: list[TaggedProfile] = []
+        self._direction = 1
+        self._profile_count = 0
+        self._params = self._extraction_params()
+        self._feature_pub = self.create_publisher(GrooveProfile, '/laser/profile_features', 10)
+        self._path_pub = self.create_publisher(Path, '/laser/seam_path', LATCHED_QOS)
+        self.create_subscription(PointCloud2, '/scancontrol_pointcloud', self._on_cloud,
+                                 SENSOR_QOS, callback_group=self._group)
+        self.create_subscription(PoseStamped, '/rsi/tcp_pose', self._on_tcp_pose, STATE_QOS,
+                                 callback_group=self._group)
+        self._move = ActionClient(self, MoveLinear, '/rsi/move_linear',
+                                  callback_group=self._group)
+        self._server = ActionServer(self, ScanSeam, '/laser/scan_seam', self._execute,
+                                    goal_callback=self._on_goal,
+                                    cancel_callback=lambda _: CancelResponse.ACCEPT,
+                                    callback_group=self._group)
+
+    # --- parameters --------------------------------------------------------------
+    def _declare_parameters(self) -> None:
+        d = self.declare_parameter
+        d('hand_laser_file', '', ParameterDescriptor(
+            description='YAML with the tcp -> scancontrol transform (translation_mm, '
+                        'rotation_xyzw or kuka_abc_deg); empty: use hand_laser_xyz_mm/quat.',
+            read_only=True))
+        d('hand_laser_xyz_mm', [-250.0, 0.0, 30.0], ParameterDescriptor(
+            description='scancontrol origin in the tcp frame, mm (when no file).',
+            read_only=True))
+        d('hand_laser_quat_xyzw', [-0.5, 0.5, -0.5, 0.5], ParameterDescriptor(
+            description='scancontrol orientation in the tcp frame, quaternion x y z w.',
+            read_only=True))
+        d('tcp_in_seam', [0.0, 0.0, 30.0, 90.0, 80.0, 0.0], ParameterDescriptor(
+            description='TCP pose relative to the seam line during a scan: KUKA X Y Z (mm) '
+                        'A B C (deg).'))
+        d('approach_speed_mm_s', 20.0, ParameterDescriptor(
+            description='Speed of the move to the scan start, mm/s.',
+            floating_point_range=_float_range(1.0, 250.0)))
+        d('acceleration_mm_s2', 100.0, ParameterDescriptor(
+            description='Acceleration of the scan moves, mm/s^2.',
+            floating_point_range=_float_range(1.0, 2000.0)))
+        d('max_scan_speed_mm_s', 50.0, ParameterDescriptor(
+            description='Fastest accepted scan speed, mm/s (the sensor must sample the seam).',
+            floating_point_range=_float_range(0.5, 250.0)))
+        d('both_directions', True, ParameterDescriptor(
+            description='Scan forward and back and reject outliers per direction (paper).'))
+        d('step_mm', 5.0, ParameterDescriptor(
+            description='Bevel-height step that marks the start and end of the specimen, mm.',
+            floating_point_range=_float_range(0.5, 20.0)))
+        d('min_thickness_mm', 8.0, ParameterDescriptor(
+            description='Thinnest plate of the ROI, mm.', floating_point_range=_float_range(
+                1.0, 50.0)))
+        d('max_thickness_mm', 20.0, ParameterDescriptor(
+            description='Thickest plate of the ROI, mm.', floating_point_range=_float_range(
+                2.0, 60.0)))
+        d('noise_mm', 0.02, ParameterDescriptor(
+            description='Expected profile noise (1 sigma), mm.',
+            floating_point_range=_float_range(0.001, 1.0)))
+        d('median_taps', 5, ParameterDescriptor(
+            description='Median filter taps for segmentation (odd).',
+            integer_range=[IntegerRange(from_value=1, to_value=15, step=2)]))
+        d('move_timeout_s', 600.0, ParameterDescriptor(
+            description='Longest wait for one move_linear goal, s.',
+            floating_point_range=_float_range(1.0, 3600.0)))
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        values = {p.name: p.value for p in params}
+        if 'tcp_in_seam' in values:
+            v = values['tcp_in_seam']
+            if len(v) != 6 or not all(math.isfinite(float(x)) for x in v):
+                return SetParametersResult(successful=False,
+                                           reason='tcp_in_seam needs 6 finite numbers')
+        lo = values.get('min_thickness_mm', self.get_parameter('min_thickness_mm').value)
+        hi = values.get('max_thickness_mm', self.get_parameter('max_thickness_mm').value)
+        if lo >= hi:
+            return SetParametersResult(successful=False,
+                                       reason='min_thickness_mm must be below max_thickness_mm')
+        if 'median_taps' in values and values['median_taps'] % 2 == 0:
+            return SetParametersResult(successful=False, reason='median_taps must be odd')
+        # the extraction settings are rebuilt on the next profile
+        self._params = None
+        return SetParametersResult(successful=True)
+
+    def _extraction_params(self) -> ExtractionParams:
+        g = self.get_parameter
+        return ExtractionParams(min_thickness_mm=g('min_thickness_mm').value,
+                                max_thickness_mm=g('max_thickness_mm').value,
+                                noise_mm=g('noise_mm').value,
+                                median_taps=g('median_taps').value)
+
+    def _load_hand_laser(self) -> Pose:
+        path = self.get_parameter('hand_laser_file').value
+        if path:
+            try:
+                data = yaml.safe_load(FilePath(path).read_text(encoding='utf-8'))
+                t = [float(v) for v in data['translation_mm']]
+                if 'rotation_xyzw' in data:
+                    return Pose(np.array(t), np.array([float(v) for v in data['rotation_xyzw']]))
+                return Pose.from_kuka(*t, *[float(v) for v in data['kuka_abc_deg']])
+            except (OSError, KeyError, TypeError, ValueError, WeldError) as exc:
+                raise WeldError(f'hand_laser_file {path!r}: {exc}') from exc
+        return Pose(np.array(self.get_parameter('hand_laser_xyz_mm').value, dtype=float),
+                    np.array(self.get_parameter('hand_laser_quat_xyzw').value, dtype=float))
+
+    # --- topics ------------------------------------------------------------------
+    def _on_tcp_pose(self, msg: PoseStamped) -> None:
+        try:
+            pose = msg_to_pose(msg.pose)
+        except ConversionError as exc:
+            self.get_logger().warning(f'ignoring TCP pose: {exc}', throttle_duration_sec=5.0)
+            return
+        with self._lock:
+            self._poses.add(stamp_to_seconds(msg.header.stamp), pose)
+        self._process_ready()
+
+    def _on_cloud(self, msg: PointCloud2) -> None:
+        try:
+            x, z = pointcloud2_to_profile(msg)
+        except ConversionError as exc:
+            self.get_logger().warning(f'ignoring profile: {exc}', throttle_duration_sec=5.0)
+            return
+        stamp = stamp_to_seconds(msg.header.stamp)
+        with self._lock:
+            # extraction waits for the TCP pose: during a scan the profile is first
+            # projected onto the seam's cross-section
+            self._pending.append((stamp, (x, z), msg.header.stamp,
+                                  self._recording is not None, self._direction))
+        self._process_ready()
+
+    def _process_ready(self) -> None:
+        """Extract and tag the profiles whose stamp the TCP poses now cover.
+
+        Only the hand-over happens under the lock, so that profiles keep
+        arriving while others are measured.
+        """
+        with self._lock:
+            if not len(self._poses):
+                return
+            latest = self._poses.latest_stamp_s
+            ready, keep = [], []
+            for item in self._pending:
+                # a profile newer than the newest pose waits for the next pose
+                (keep if latest < item[0] < latest + 0.5 else ready).append(item)
+            self._pending = keep[-200:]
+            if self._params is None:
+                self._params = self._extraction_params()
+            params, reference = self._params, self._reference
+            poses = []
+            for item in ready:
+                try:
+                    poses.append(self._poses.at(item[0]))
+                except PoseInterpolationError:
+                    poses.append(None)
+        for (stamp, (x, z), msg_stamp, recording, direction), pose in zip(ready, poses):
+            tagged = None
+            if pose is not None and reference is not None and recording:
+                s_in_ref = reference.inverse() @ pose @ self._hand_laser
+                features = extract_profile_features(*cross_section_profile(x, z, s_in_ref),
+                                                    params)
+                nominal = features.seam_z_mm if features.valid else _nominal_z(z)
+                tagged = tag_profile(stamp, features, pose, self._hand_laser, nominal, direction,
+                                     reference)
+            else:
+                features = extract_profile_features(x, z, params)
+                if pose is not None:
+                    nominal = features.seam_z_mm if features.valid else _nominal_z(z)
+                    tagged = tag_profile(stamp, features, pose, self._hand_laser, nominal,
+                                         direction)
+            if recording and tagged is not None:
+                with self._lock:
+                    if self._recording is not None:
+                        self._recording.append(tagged)
+            self._feature_pub.publish(profile_to_msg(tagged, features, msg_stamp))
+
+    # --- action ------------------------------------------------------------------
+    def _on_goal(self, goal: ScanSeam.Goal) -> GoalResponse:
+        max_speed = self.get_parameter('max_scan_speed_mm_s').value * MM
+        if not (goal.scan_length > 0.0 and 0.0 < goal.speed <= max_speed
+                and goal.profile_spacing >= 0.0):
+            self.get_logger().error(
+                f'scan_seam goal rejected: length {goal.scan_length} m, speed {goal.speed} m/s '
+                f'(max {max_speed}), spacing {goal.profile_spacing} m')
+            return GoalResponse.REJECT
+        return GoalResponse.ACCEPT
+
+    def _execute(self, goal_handle) -> ScanSeam.Result:
+        goal: ScanSeam.Goal = goal_handle.request
+        result = ScanSeam.Result()
+        try:
+            scan = self._run_scan(goal_handle, goal)
+        except _Cancelled:
+            goal_handle.canceled()
+            result.message = 'scan cancelled'
+            return result
+        except WeldError as exc:
+            self.get_logger().error(f'scan_seam failed: {exc}')
+            goal_handle.abort()
+            result.success = False
+            result.message = str(exc)
+            return result
+        seam_frame, tagged, evaluation = scan
+        stamp = self.get_clock().now().to_msg()
+        result.success = True
+        result.features = scan_to_features_msg(evaluation, goal.joint_sequence, stamp)
+        result.seam_path = seam_path_to_msg(evaluation.seam_path_mm, seam_frame, stamp)
+        result.profiles = [profile_to_msg(t, t.features, _seconds_to_time(t.stamp_s))
+                           for t in tagged]
+        ends = ('start ' + ('found' if evaluation.start_detected else 'not seen') + ', end '
+                + ('found' if evaluation.end_detected else 'not seen'))
+        result.message = (f'{evaluation.profiles_used} profiles on the specimen, length '
+                          f'{evaluation.length_mm:.1f} mm ({ends})')
+        self._path_pub.publish(result.seam_path)
+        goal_handle.succeed()
+        self.get_logger().info(f'scan_seam: {result.message}')
+        return result
+
+    def _run_scan(self, goal_handle, goal: ScanSeam.Goal):
+        seam_frame = msg_to_pose(goal.seam_frame)
+        length_mm = goal.scan_length / MM
+        speed_mm_s = goal.speed / MM
+        spacing_mm = goal.profile_spacing / MM
+        tcp_in_seam = Pose.from_kuka(*[float(v) for v in
+                                       self.get_parameter('tcp_in_seam').value])
+        # the laser line runs ahead of (or behind) the TCP: place the TCP so that
+        # the line covers [0, length] of the goal frame
+        lead = laser_lead_mm(tcp_in_seam, self._hand_laser)
+        start = seam_frame @ Pose(np.array([0.0, -lead, 0.0])) @ tcp_in_seam
+        end = seam_frame @ Pose(np.array([0.0, length_mm - lead, 0.0])) @ tcp_in_seam
+        if not self._move.wait_for_server(timeout_sec=5.0):
+            raise SeamScanError('the RSI bridge action /rsi/move_linear is not available')
+        self._move_to(goal_handle, start, self.get_parameter('approach_speed_mm_s').value)
+        legs = [(end, 1)]
+        if self.get_parameter('both_directions').value:
+            legs.append((start, -1))
+        with self._lock:
+            self._recording = []
+            self._reference = seam_frame
+        try:
+            travelled = 0.0
+            for target, direction in legs:
+                with self._lock:
+                    self._direction = direction
+                self._move_to(goal_handle, target, speed_mm_s, base_distance_mm=travelled,
+                              leg_mm=length_mm)
+                travelled += length_mm
+            # profiles stamped before the last pose still wait for a later pose
+            self._wait_for_pending()
+            with self._lock:
+                tagged = list(self._recording)
+        finally:
+            with self._lock:
+                self._recording = None
+                self._reference = None
+                self._direction = 1
+        tagged = _thin(tagged, spacing_mm, seam_frame)
+        self.last_scan = tagged     # for diagnostics and tests
+        evaluation = evaluate_scan(tagged, seam_frame, self._hand_laser,
+                                   self.get_parameter('step_mm').value)
+        return seam_frame, tagged, evaluation
+
+    def _wait_for_pending(self, timeout_s: float = 1.0) -> None:
+        done = threading.Event()
+        end = self.get_clock().now().nanoseconds + int(timeout_s * 1e9)
+        while self.get_clock().now().nanoseconds < end:
+            with self._lock:
+                if not self._pending:
+                    return
+            done.wait(0.02)
+
+    def _move_to(self, goal_handle, target: Pose, speed_mm_s: float,
+                 base_distance_mm: float = 0.0, leg_mm: float = 0.0) -> None:
+        goal = MoveLinear.Goal(
+            target=pose_to_stamped(target, 'base', self.get_clock().now().to_msg()),
+            speed=speed_mm_s * MM,
+            acceleration=self.get_parameter('acceleration_mm_s2').value * MM)
+
+        def feedback(msg) -> None:
+            with self._lock:
+                count = len(self._recording) if self._recording is not None else 0
+            fb = ScanSeam.Feedback(profiles=count,
+                                   distance=(base_distance_mm
+                                             + float(msg.feedback.progress) * leg_mm) * MM)
+            goal_handle.publish_feedback(fb)
+
+        timeout = self.get_parameter('move_timeout_s').value
+        handle = _wait(self._move.send_goal_async(goal, feedback_callback=feedback), timeout)
+        if handle is None or not handle.accepted:
+            raise SeamScanError('move_linear rejected or did not answer the goal')
+        result_future = handle.get_result_async()
+        waited = 0.0
+        while not result_future.done():
+            if goal_handle.is_cancel_requested:
+                _wait(handle.cancel_goal_async(), 5.0)
+                raise _Cancelled()
+            threading.Event().wait(0.05)
+            waited += 0.05
+            if waited > timeout:
+                _wait(handle.cancel_goal_async(), 5.0)
+                raise SeamScanError(f'move_linear did not finish within {timeout:.0f} s')
+        move = result_future.result().result
+        if not move.success:
+            raise SeamScanError(f'move_linear failed: {move.message}')
+
+
+class _Cancelled(Exception):
+    """The scan goal was cancelled."""
+
+
+def _wait(future, timeout_s: float):
+    """Wait for a future completed by another executor thread; its result or None."""
+    event = threading.Event()
+    future.add_done_callback(lambda _: event.set())
+    if not event.wait(timeout_s):
+        return None
+    return future.result()
+
+
+def _seconds_to_time(seconds: float):
+    from weld_core.conversions import seconds_to_stamp
+    return seconds_to_stamp(seconds)
+
+
+def _nominal_z(z_mm: np.ndarray) -> float:
+    """Typical distance of an invalid profile (for its laser-line point), mm."""
+    finite = z_mm[np.isfinite(z_mm)]
+    return float(np.median(finite)) if finite.size else 280.0
+
+
+def laser_lead_mm(tcp_in_seam: Pose, hand_laser: Pose) -> float:
+    """How far along +Y of the seam frame the laser line lies from the TCP, mm.
+
+    The sensor's central ray is followed to the seam frame's Z = 0 plane.
+    """
+    sensor = tcp_in_seam @ hand_laser
+    origin, axis = sensor.position_mm, sensor.rotation[:, 2]
+    if abs(axis[2]) < 1e-6:
+        return 0.0
+    point = origin - axis * (origin[2] / axis[2])
+    return float(point[1] - tcp_in_seam.position_mm[1])
+
+
+def _thin(tagged: list[TaggedProfile], spacing_mm: float, frame: Pose) -> list[TaggedProfile]:
+    """Keep one profile per ``spacing_mm`` along the seam, per scan direction."""
+    if spacing_mm <= 0.0 or not tagged:
+        return tagged
+    inv = frame.inverse()
+    kept = []
+    last: dict[int, float] = {}
+    for t in tagged:
+        y = float(inv.transform_points(t.line_point_mm)[0, 1])
+        if t.direction not in last or abs(y - last[t.direction]) >= spacing_mm - 1e-6:
+            kept.append(t)
+            last[t.direction] = y
+    return kept
+
+
+def main(args: list[str] | None = None) -> None:
+    """Entry point of the ``laser_profiler`` console script."""
+    run_node(LaserProfilerNode, args, multi_threaded=True)
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,465 @@
+"""Seam scan: profiles tagged with the TCP pose, start/end detection, robust aggregation (pure).
+
+A scan drives the profiler along the seam; every profile's features are
+tagged with the TCP pose at the profile's stamp (interpolated between the two
+nearest TCP poses), taken to the base frame through the hand-laser transform
+``tHs`` (tcp -> scancontrol), and to a reference frame (the joint frame {W} or
+the seam frame the scan ran along).
+
+* Start and end of the specimen: where the bevel height (0 for a profile
+  without a groove) steps by more than ``step_mm`` (paper: 5 mm) between
+  neighbouring profiles of the 3-tap median-filtered sequence.
+* Outliers: each feature's samples outside ``[Q1 - 1.5 IQR, Q3 + 1.5 IQR]`` are
+  rejected, for each scan direction on its own; the kept samples of both
+  directions are averaged.
+
+Frames and units: positions in mm (base unless named), angles in degrees.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.ndimage import median_filter
+from scipy.spatial.transform import Rotation, Slerp
+
+from weld_core.errors import WeldError
+from weld_core.frames import Pose
+from weld_laser.profile_features import ProfileFeatures
+
+#: Features aggregated along the seam: name -> ProfileFeatures attribute.
+AGGREGATED_FEATURES = {
+    'thickness': 'thickness_mm',
+    'groove_angle': 'groove_angle_deg',
+    'root_gap': 'root_gap_mm',
+    'root_face': 'root_face_mm',
+    'root_offset': 'root_offset_mm',
+    'remaining_area': 'remaining_area_mm2',
+    'top_tilt': 'top_tilt_deg',
+}
+
+
+class SeamScanError(WeldError):
+    """A seam scan cannot be evaluated (the message says why)."""
+
+
+class PoseInterpolationError(SeamScanError, ValueError):
+    """A stamp lies outside the recorded TCP poses."""
+
+
+@dataclass(frozen=True)
+class FeatureStat:
+    """One feature aggregated along the seam (unit of the feature).
+
+    Attributes:
+        value: Mean of the kept samples (NaN if none).
+        spread: Standard deviation of the kept samples.
+        samples: Samples kept.
+        rejected: Samples rejected by the IQR rule.
+    """
+
+    value: float = math.nan
+    spread: float = math.nan
+    samples: int = 0
+    rejected: int = 0
+
+
+@dataclass(frozen=True)
+class TaggedProfile:
+    """A profile's features with its pose and its seam point.
+
+    Attributes:
+        stamp_s: Profile stamp, s.
+        features: Features in the profiler frame.
+        tcp_pose: TCP pose in base at the stamp, mm.
+        seam_point_mm: Root middle in base, mm (NaN if the profile is invalid).
+        line_point_mm: Point of the laser line at the seam stand-off in base, mm
+            (where the profile was taken, also for an invalid profile).
+        direction: +1 forward scan, -1 backward.
+    """
+
+    stamp_s: float
+    features: ProfileFeatures
+    tcp_pose: Pose
+    seam_point_mm: np.ndarray
+    line_point_mm: np.ndarray
+    direction: int = 1
+    tilt_about_y_deg: float = math.nan
+    sensor_in_ref: Pose | None = None
+
+
+@dataclass(frozen=True)
+class SeamScanResult:
+    """Aggregated groove features of one seam.
+
+    Attributes:
+        features: Feature name (see :data:`AGGREGATED_FEATURES`) -> statistic.
+        length_mm: Specimen length between the detected start and end, mm
+            (the scanned extent if a step was not seen).
+        start_point_mm: Root middle at the start of the specimen, base, mm.
+        end_point_mm: Root middle at the end of the specimen, base, mm.
+        start_detected: A bevel-height step was found at the start.
+        end_detected: A bevel-height step was found at the end.
+        seam_path_mm: (N, 3) root middle along the seam (inside the specimen,
+            ordered along the seam), base, mm.
+        top_tilt_about_y_deg: Mean top-surface tilt about the reference
+            frame's Y axis (right-hand rule), deg.
+        confidence: 0..1.
+        profiles_used: Valid profiles inside the specimen.
+    """
+
+    features: dict[str, FeatureStat]
+    length_mm: float
+    start_point_mm: np.ndarray
+    end_point_mm: np.ndarray
+    start_detected: bool
+    end_detected: bool
+    seam_path_mm: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    top_tilt_about_y_deg: float = math.nan
+    confidence: float = 0.0
+    profiles_used: int = 0
+
+
+class PoseBuffer:
+    """TCP poses by stamp, interpolated linearly (position) and by slerp (rotation).
+
+    Args:
+        max_extrapolation_s: A stamp this far outside the recorded span takes
+            the nearest pose; further out it is an error.
+    """
+
+    def __init__(self, max_extrapolation_s: float = 0.02) -> None:
+        self._stamps: list[float] = []
+        self._poses: list[Pose] = []
+        self.max_extrapolation_s = max_extrapolation_s
+
+    def __len__(self) -> int:
+        return len(self._stamps)
+
+    def add(self, stamp_s: float, pose: Pose) -> None:
+        """Record a TCP pose (stamps should arrive in order; out-of-order ones are sorted in)."""
+        if self._stamps and stamp_s < self._stamps[-1]:
+            i = int(np.searchsorted(self._stamps, stamp_s))
+            self._stamps.insert(i, stamp_s)
+            self._poses.insert(i, pose)
+        else:
+            self._stamps.append(stamp_s)
+            self._poses.append(pose)
+
+    @property
+    def latest_stamp_s(self) -> float:
+        """Stamp of the newest pose, s (-inf when empty)."""
+        return self._stamps[-1] if self._stamps else -math.inf
+
+    def clear(self) -> None:
+        """Forget all poses."""
+        self._stamps.clear()
+        self._poses.clear()
+
+    def at(self, stamp_s: float) -> Pose:
+        """The TCP pose at a stamp.
+
+        Raises:
+            PoseInterpolationError: No poses, or the stamp is outside the span
+                by more than ``max_extrapolation_s``.
+        """
+        if not self._stamps:
+            raise PoseInterpolationError('no TCP poses recorded')
+        t = self._stamps
+        if stamp_s <= t[0] or stamp_s >= t[-1]:
+            nearest = 0 if stamp_s <= t[0] else len(t) - 1
+            if abs(stamp_s - t[nearest]) > self.max_extrapolation_s:
+                raise PoseInterpolationError(
+                    f'stamp {stamp_s:.4f} s is outside the TCP poses [{t[0]:.4f}, {t[-1]:.4f}] s')
+            return self._poses[nearest]
+        i = int(np.searchsorted(t, stamp_s))
+        t0, t1 = t[i - 1], t[i]
+        p0, p1 = self._poses[i - 1], self._poses[i]
+        f = 0.0 if t1 == t0 else (stamp_s - t0) / (t1 - t0)
+        position = (1.0 - f) * p0.position_mm + f * p1.position_mm
+        slerp = Slerp([0.0, 1.0], Rotation.from_quat([p0.quaternion_xyzw, p1.quaternion_xyzw]))
+        return Pose(position, slerp([f]).as_quat()[0])
+
+
+def cross_section_profile(x_mm: np.ndarray, z_mm: np.ndarray,
+                          sensor_in_ref: Pose) -> tuple[np.ndarray, np.ndarray]:
+    """Project a profile onto the reference frame's cross-section plane (X-Z).
+
+    The laser plane of a torch-mounted profiler is usually oblique to the seam
+    (the paper's 10 deg travel angle); measured in it, depths and the groove
+    angle are stretched. Projected along the reference Y axis they are the
+    true cross-section. The result is a profile of a virtual sensor at the
+    real sensor's origin with x along the reference X and z along -Z.
+
+    Args:
+        x_mm, z_mm: Profile in the profiler frame, mm.
+        sensor_in_ref: The scancontrol frame in the reference frame, mm.
+
+    Returns:
+        ``(x_mm, z_mm)`` of the virtual sensor, NaN kept.
+    """
+    r = sensor_in_ref.rotation
+    xs = np.asarray(x_mm, dtype=float)
+    zs = np.asarray(z_mm, dtype=float)
+    # only the X and Z rows of R (x, 0, z): the Y coordinate is dropped
+    return r[0, 0] * xs + r[0, 2] * zs, -(r[2, 0] * xs + r[2, 2] * zs)
+
+
+def cross_section_point(x_mm: float, z_mm: float, sensor_in_ref: Pose) -> np.ndarray:
+    """The point of the laser plane seen at ``(x, z)`` of :func:`cross_section_profile`.
+
+    Returns:
+        The point in the reference frame, mm (NaN if the laser plane contains
+        the reference Y axis).
+    """
+    o = sensor_in_ref.position_mm
+    r = sensor_in_ref.rotation
+    big_x, big_z = o[0] + x_mm, o[2] - z_mm
+    n = r[:, 1]                                 # laser plane normal
+    if abs(n[1]) < 1e-9:
+        return np.full(3, np.nan)
+    y = o[1] - (n[0] * (big_x - o[0]) + n[2] * (big_z - o[2])) / n[1]
+    return np.array([big_x, y, big_z])
+
+
+def tag_profile(stamp_s: float, features: ProfileFeatures, tcp_pose: Pose,
+                hand_laser: Pose, nominal_z_mm: float, direction: int = 1,
+                reference: Pose | None = None) -> TaggedProfile:
+    """Take one profile's seam point to base.
+
+    Args:
+        stamp_s: Profile stamp, s.
+        features: The profile's features: in the profiler frame, or with
+            ``reference`` in the virtual cross-section sensor of
+            :func:`cross_section_profile`.
+        tcp_pose: TCP pose in base at the stamp, mm.
+        hand_laser: ``tHs``, the scancontrol frame in the tcp frame, mm.
+        nominal_z_mm: Distance used for the laser-line point when the profile
+            has no groove, mm.
+        direction: +1 forward, -1 backward scan.
+        reference: Reference frame in base (see above); it also gives
+            ``tilt_about_y_deg``.
+    """
+    b_h_s = tcp_pose @ hand_laser
+    seam = np.full(3, np.nan)
+    tilt = math.nan
+    if reference is None:
+        if features.valid:
+            seam = b_h_s.transform_points(
+                np.array([features.seam_x_mm, 0.0, features.seam_z_mm]))[0]
+        line_z = features.seam_z_mm if features.valid else nominal_z_mm
+        line = b_h_s.transform_points(np.array([0.0, 0.0, line_z]))[0]
+    else:
+        s_in_ref = reference.inverse() @ b_h_s
+        if features.valid:
+            seam = reference.transform_points(
+                cross_section_point(features.seam_x_mm, features.seam_z_mm, s_in_ref))[0]
+            # rising toward +X of the reference is a negative turn about its +Y
+            tilt = -features.top_tilt_deg
+        line_z = features.seam_z_mm if features.valid else nominal_z_mm
+        line = reference.transform_points(cross_section_point(0.0, line_z, s_in_ref))[0]
+    return TaggedProfile(stamp_s, features, tcp_pose, seam, line, direction, tilt,
+                         None if reference is None else reference.inverse() @ b_h_s)
+
+
+def iqr_keep(values: np.ndarray, k: float = 1.5) -> np.ndarray:
+    """Mask of the values inside ``[Q1 - k IQR, Q3 + k IQR]`` (NaN never kept)."""
+    v = np.asarray(values, dtype=float)
+    finite = np.isfinite(v)
+    if finite.sum() < 4:
+        return finite
+    q1, q3 = np.percentile(v[finite], [25.0, 75.0])
+    iqr = q3 - q1
+    return finite & (v >= q1 - k * iqr) & (v <= q3 + k * iqr)
+
+
+def aggregate_feature(values: np.ndarray, directions: np.ndarray) -> FeatureStat:
+    """IQR rejection per scan direction, then mean and spread of the kept samples."""
+    v = np.asarray(values, dtype=float)
+    dirs = np.asarray(directions)
+    keep = np.zeros(v.size, dtype=bool)
+    for d in np.unique(dirs):
+        sel = dirs == d
+        keep[sel] = iqr_keep(v[sel])
+    finite = int(np.isfinite(v).sum())
+    kept = v[keep]
+    if kept.size == 0:
+        return FeatureStat(samples=0, rejected=finite)
+    return FeatureStat(float(kept.mean()), float(kept.std()), int(kept.size),
+                       finite - int(kept.size))
+
+
+def _step_indices(bevel_mm: np.ndarray, step_mm: float) -> tuple[int | None, int | None]:
+    """First rising and last falling step of the (filtered) bevel-height sequence."""
+    filtered = median_filter(bevel_mm, size=3, mode='nearest') if bevel_mm.size >= 3 else bevel_mm
+    diff = np.diff(filtered)
+    rises = np.flatnonzero(diff > step_mm)
+    falls = np.flatnonzero(diff < -step_mm)
+    start = int(rises[0]) + 1 if rises.size else None
+    end = int(falls[-1]) if falls.size else None
+    return start, end
+
+
+def _line_y(profile: TaggedProfile, depth_mm: float, inv_reference: Pose) -> float:
+    """Along-seam coordinate of a profile's laser line at a common depth, mm."""
+    if profile.sensor_in_ref is not None and math.isfinite(depth_mm):
+        y = cross_section_point(0.0, depth_mm, profile.sensor_in_ref)[1]
+        if math.isfinite(y):
+            return float(y)
+    return float(inv_reference.transform_points(profile.line_point_mm)[0, 1])
+
+
+def _y_extreme(profile: TaggedProfile, groove: TaggedProfile, fallback: float, pick) -> float:
+    """Along-seam extreme of a profile's cross-section between top and root, mm.
+
+    An oblique laser plane cuts the top surface and the root at different Y;
+    a profile shows the whole groove only when both lie on the specimen, so a
+    step in bevel height marks the specimen's end face by the plane's extreme
+    Y. ``groove`` (a profile with a groove) gives the depths of top and root.
+    """
+    f = groove.features
+    if profile.sensor_in_ref is None or not f.valid:
+        return fallback
+    depth = f.thickness_mm if math.isfinite(f.thickness_mm) else f.bevel_height_mm
+    ys = [cross_section_point(0.0, z, profile.sensor_in_ref)[1]
+          for z in (f.seam_z_mm, f.seam_z_mm - depth)]
+    if not all(math.isfinite(v) for v in ys):
+        return fallback
+    return float(pick(ys))
+
+
+def tilt_about_y_deg(features: ProfileFeatures, tcp_pose: Pose, hand_laser: Pose,
+                     reference: Pose) -> float:
+    """A profile's top-surface tilt as a rotation about the reference frame's Y axis, deg.
+
+    The top surface's direction across the laser line in the profiler frame
+    is ``(cos t, 0, -sin t)`` (``t`` = ``top_tilt_deg``, height = -z); in the
+    reference frame a surface turned by ``b`` about +Y runs along
+    ``(cos b, 0, -sin b)``.
+    """
+    t = math.radians(features.top_tilt_deg)
+    v_s = np.array([math.cos(t), 0.0, -math.sin(t)])
+    rotation = reference.rotation.T @ (tcp_pose @ hand_laser).rotation
+    v = rotation @ v_s
+    if v[0] < 0:
+        v = -v
+    return math.degrees(math.atan2(-v[2], v[0]))
+
+
+def evaluate_scan(profiles: Sequence[TaggedProfile], reference: Pose,
+                  hand_laser: Pose, step_mm: float = 5.0,
+                  min_profiles: int = 5) -> SeamScanResult:
+    """Aggregate a scan (one or both directions) into the groove features of the seam.
+
+    Args:
+        profiles: Tagged profiles of all scan directions, each direction in
+            the order it was taken.
+        reference: Frame whose +Y is the scan direction (the seam or joint
+            frame in base), mm.
+        hand_laser: ``tHs`` (for the tilt about Y).
+        step_mm: Bevel-height step that marks the specimen's start and end, mm.
+        min_profiles: Fewest valid profiles inside the specimen.
+
+    Returns:
+        The aggregated features, the start/end points, length and seam path.
+
+    Raises:
+        SeamScanError: Too few valid profiles, or no profiles at all.
+    """
+    if not profiles:
+        raise SeamScanError('the scan recorded no profiles')
+    inside: list[TaggedProfile] = []
+    starts, ends = [], []
+    start_found = end_found = True
+    inv = reference.inverse()
+    valid_z = [p.features.seam_z_mm for p in profiles if p.features.valid]
+    common_z = float(np.median(valid_z)) if valid_z else math.nan
+    for direction in sorted({p.direction for p in profiles}):
+        seq = [p for p in profiles if p.direction == direction]
+        # along-seam coordinate of each profile in the reference frame, all at the
+        # same depth (an oblique laser plane meets a deeper table further along)
+        y = np.array([_line_y(p, common_z, inv) for p in seq])
+        order = np.argsort(y, kind='stable')
+        seq = [seq[i] for i in order]
+        y = y[order]
+        bevel = np.array([p.features.bevel_height_mm if p.features.valid else 0.0 for p in seq])
+        bevel = np.nan_to_num(bevel, nan=0.0)
+        i0, i1 = _step_indices(bevel, step_mm)
+        start_found &= i0 is not None
+        end_found &= i1 is not None
+        lo = i0 if i0 is not None else 0
+        hi = i1 if i1 is not None else len(seq) - 1
+        if hi < lo:
+            continue
+        if i0 is not None:
+            starts.append(0.5 * (_y_extreme(seq[lo - 1], seq[lo], y[lo - 1], min)
+                                 + _y_extreme(seq[lo], seq[lo], y[lo], min)))
+        else:
+            starts.append(y[lo])
+        if i1 is not None:
+            ends.append(0.5 * (_y_extreme(seq[hi], seq[hi], y[hi], max)
+                               + _y_extreme(seq[hi + 1], seq[hi], y[hi + 1], max)))
+        else:
+            ends.append(y[hi])
+        inside += [p for p in seq[lo:hi + 1] if p.features.valid]
+    if len(inside) < min_profiles:
+        raise SeamScanError(f'only {len(inside)} valid profiles on the specimen '
+                            f'(need {min_profiles})')
+    dirs = np.array([p.direction for p in inside])
+    stats = {name: aggregate_feature(np.array([getattr(p.features, attr) for p in inside]),
+                                     dirs)
+             for name, attr in AGGREGATED_FEATURES.items()}
+    seam = np.array([p.seam_point_mm for p in inside])
+    local = inv.transform_points(seam)
+    order = np.argsort(local[:, 1], kind='stable')
+    seam, local = seam[order], local[order]
+    # robust straight seam line through the root middles: x, z as functions of y
+    keep = iqr_keep(local[:, 0]) & iqr_keep(local[:, 2])
+    a = np.column_stack((local[keep, 1], np.ones(int(keep.sum()))))
+    cx, *_ = np.linalg.lstsq(a, local[keep, 0], rcond=None)
+    cz, *_ = np.linalg.lstsq(a, local[keep, 2], rcond=None)
+    y_start, y_end = float(np.mean(starts)), float(np.mean(ends))
+
+    def on_line(yv: float) -> np.ndarray:
+        return reference.transform_points(np.array([cx[0] * yv + cx[1], yv,
+                                                    cz[0] * yv + cz[1]]))[0]
+
+    tilts = np.array([p.tilt_about_y_deg if math.isfinite(p.tilt_about_y_deg) else
+                      tilt_about_y_deg(p.features, p.tcp_pose, hand_laser, reference)
+                      for p in inside])
+    tilt_keep = iqr_keep(tilts)
+    confidence = float(np.median([p.features.confidence for p in inside]))
+    if not (start_found and end_found):
+        confidence *= 0.8
+    return SeamScanResult(
+        features=stats, length_mm=float(np.linalg.norm(on_line(y_end) - on_line(y_start))),
+        start_point_mm=on_line(y_start), end_point_mm=on_line(y_end),
+        start_detected=start_found, end_detected=end_found, seam_path_mm=seam,
+        top_tilt_about_y_deg=float(tilts[tilt_keep].mean()) if tilt_keep.any() else math.nan,
+        confidence=confidence, profiles_used=len(inside))
+
+
+def scan_waypoints(seam_frame: Pose, scan_length_mm: float, standoff_pose: Pose,
+                   both_directions: bool = True) -> list[Pose]:
+    """TCP targets of a scan along +Y of a seam frame (and back).
+
+    Args:
+        seam_frame: Start of the scan in base, Y along the seam, mm.
+        scan_length_mm: Distance along +Y, mm.
+        standoff_pose: TCP pose relative to a point of the seam line
+            (orientation and stand-off), mm.
+        both_directions: Add the way back to the start.
+
+    Returns:
+        TCP poses in base: the end (and the start again).
+    """
+    if not scan_length_mm > 0:
+        raise SeamScanError(f'scan length {scan_length_mm} mm must be > 0')
+    along = Pose(np.array([0.0, scan_length_mm, 0.0]))
+    targets = [seam_frame @ along @ standoff_pose]
+    if both_directions:
+        targets.append(seam_frame @ standoff_pose)
+    return targets
