@@ -153,3 +153,20 @@ def test_ground_truth_is_json_ready_and_matches_the_joints():
     assert pose.translation_error_mm(scene.joints[0].seam_pose) < 1e-9
     assert j['groove']['area_mm2'] == pytest.approx(scene.joints[0].groove.area_mm2())
     assert math.isclose(j['seam_end_mm'][1] - j['seam_start_mm'][1], 300.0, rel_tol=0.01)
+
+
+def test_cli_validates_a_scene_and_reports_a_bad_one(tmp_path, capsys):
+    import argparse
+    from weld_sim.cli import register
+    parser = argparse.ArgumentParser()
+    register(parser.add_subparsers())
+    args = parser.parse_args(['sim-scene', str(PAPER)])
+    assert args.func(args) == 0
+    assert 'joint_3' in capsys.readouterr().out
+    bad = tmp_path / 'bad.yaml'
+    data = paper_data()
+    data['joints'][2]['groove']['length_mm'] = 600.0
+    bad.write_text(yaml.safe_dump(data))
+    args = parser.parse_args(['sim-scene', str(bad)])
+    assert args.func(args) == 2
+    assert 'joints[2].groove.length_mm=600.0' in capsys.readouterr().err

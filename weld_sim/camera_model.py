@@ -259,14 +259,14 @@ class CameraRenderer:
         shift = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]])
         warped = cv2.warpPerspective(tex, shift @ homography, (x1 - x0, y1 - y0),
                                      flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        shade = float(np.clip(abs(plane.normal @ view), 0.15, 1.0))
+        if shade < 0.999:
+            warped = cv2.convertScaleAbs(warped, alpha=shade)
         mask = np.zeros((y1 - y0, x1 - x0), dtype=np.uint8)
         poly = np.round((px - [x0, y0]) * 16).astype(np.int32)
-        cv2.fillConvexPoly(mask, poly, 255, lineType=cv2.LINE_AA, shift=4)
-        shade = float(np.clip(abs(plane.normal @ view), 0.15, 1.0))
-        roi = image[y0:y1, x0:x1]
-        alpha = mask.astype(np.float32) / 255.0
-        blended = roi * (1.0 - alpha) + warped.astype(np.float32) * shade * alpha
-        image[y0:y1, x0:x1] = np.clip(blended, 0, 255).astype(np.uint8)
+        # sub-pixel polygon, hard edge: the blur of the optics softens it later
+        cv2.fillConvexPoly(mask, poly, 1, lineType=cv2.LINE_8, shift=4)
+        np.copyto(image[y0:y1, x0:x1], warped, where=mask.view(bool))
 
     def project_points(self, camera_pose: Pose, points_base_mm: np.ndarray) -> np.ndarray:
         """Where points appear in a frame (true pinhole + distortion, cv2.projectPoints).
