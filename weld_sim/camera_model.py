@@ -153,7 +153,6 @@ class CameraRenderer:
         pose = joint.seam_pose
         r = pose.rotation
         t, m, w, length = g.thickness_mm, g.misalignment_mm, joint.plate_width_mm, g.length_mm
-        ex, ey = r[:, 0], r[:, 1]
         out = []
 
         def plane_from(p0_s, col_s, row_vec_s, col_len, row_len, mean, tex_px_per_mm=2.0):
@@ -197,7 +196,6 @@ class CameraRenderer:
         label = joint.qr_edge_mm + 2 * quiet
         # symbol columns along +Y of {W}, rows along +X of {W}
         out.append(_Plane(label_origin, wr[:, 1], wr[:, 0], (label, label), image, wr[:, 2]))
-        del ex, ey
         return out
 
     # --- rendering -------------------------------------------------------------------
