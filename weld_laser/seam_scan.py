@@ -104,7 +104,8 @@ class SeamScanResult:
         start_detected: A bevel-height step was found at the start.
         end_detected: A bevel-height step was found at the end.
         seam_path_mm: (N, 3) root middle along the seam (inside the specimen,
-            ordered along the seam), base, mm.
+            ordered along the seam, lateral and height outliers rejected by the
+            IQR rule), base, mm.
         top_tilt_about_y_deg: Mean top-surface tilt about the reference
             frame's Y axis (right-hand rule), deg.
         confidence: 0..1.
@@ -437,7 +438,7 @@ def evaluate_scan(profiles: Sequence[TaggedProfile], reference: Pose,
     return SeamScanResult(
         features=stats, length_mm=float(np.linalg.norm(on_line(y_end) - on_line(y_start))),
         start_point_mm=on_line(y_start), end_point_mm=on_line(y_end),
-        start_detected=start_found, end_detected=end_found, seam_path_mm=seam,
+        start_detected=start_found, end_detected=end_found, seam_path_mm=seam[keep],
         top_tilt_about_y_deg=float(tilts[tilt_keep].mean()) if tilt_keep.any() else math.nan,
         confidence=confidence, profiles_used=len(inside))
 
