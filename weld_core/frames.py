@@ -16,6 +16,7 @@ explicit and deterministic (C is set to 0 there and A takes the whole rotation).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -252,3 +253,27 @@ class Pose:
     def rotation_error_deg(self, other: Pose) -> float:
         """Angle of the relative rotation between the two poses, degrees."""
         return rotation_angle_deg(self.rotation.T @ other.rotation)
+
+
+def kuka_abc_to_quaternion(a_deg: float, b_deg: float, c_deg: float) -> tuple[float, float, float, float]:
+    """Quaternion of KUKA angles in closed form, ``qz(A) * qy(B) * qx(C)``, with w >= 0.
+
+    Same rotation as :func:`kuka_abc_to_matrix`, without building matrices:
+    for paths that convert a pose every RSI cycle.
+
+    Args:
+        a_deg: A, rotation about Z in degrees.
+        b_deg: B, rotation about Y in degrees.
+        c_deg: C, rotation about X in degrees.
+
+    Returns:
+        Unit quaternion ``(x, y, z, w)``.
+    """
+    ha, hb, hc = (math.radians(v) * 0.5 for v in (a_deg, b_deg, c_deg))
+    ca, sa, cb, sb, cc, sc = (math.cos(ha), math.sin(ha), math.cos(hb), math.sin(hb),
+                              math.cos(hc), math.sin(hc))
+    w = ca * cb * cc + sa * sb * sc
+    x = ca * cb * sc - sa * sb * cc
+    y = ca * sb * cc + sa * cb * sc
+    z = sa * cb * cc - ca * sb * sc
+    return (-x, -y, -z, -w) if w < 0 else (x, y, z, w)
