@@ -191,3 +191,13 @@ def test_check_move_and_step_limits():
     assert step_violation(limits, r, np.zeros(3), r, np.array([0.4, 0, 0])) is None
     assert 'rotation' in step_violation(limits, r, np.zeros(3), kuka_abc_to_matrix(1, 0, 0),
                                         np.zeros(3))
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.floats(-180, 180), st.floats(-90, 90), st.floats(-180, 180))
+def test_weld_core_kuka_abc_to_quaternion_matches_the_matrix(a, b, c):
+    from weld_core.frames import kuka_abc_to_quaternion, matrix_to_quaternion
+    q = np.array(kuka_abc_to_quaternion(a, b, c))
+    expected = matrix_to_quaternion(kuka_abc_to_matrix(a, b, c))
+    assert q[3] >= 0 and np.isclose(np.linalg.norm(q), 1.0)
+    assert np.allclose(q, expected, atol=1e-9) or np.allclose(q, -expected, atol=1e-9)

@@ -12,8 +12,8 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
 
-from weld_core.conversions import msg_to_vector, pose_to_stamped, vector_to_msg
-from weld_core.frames import Pose
+from weld_core.conversions import msg_to_vector, vector_to_msg
+from weld_core.frames import kuka_abc_to_quaternion
 from weld_core.units import MM_PER_M
 from weld_interfaces.msg import PoseCorrection, RobotState
 from weld_rsi_bridge.controller import ControllerSnapshot
@@ -21,8 +21,20 @@ from weld_rsi_bridge.trajectory import WeaveSpec
 
 
 def frame_to_stamped(frame: tuple[float, ...], stamp: Time, frame_id: str = 'base') -> PoseStamped:
-    """A KUKA frame (X, Y, Z mm, A, B, C deg) to PoseStamped (m, quaternion)."""
-    return pose_to_stamped(Pose.from_kuka(*frame), frame_id, stamp)
+    """A KUKA frame (X, Y, Z mm, A, B, C deg) to PoseStamped (m, quaternion).
+
+    Closed form (no matrices): it runs every RSI cycle.
+    """
+    qx, qy, qz, qw = kuka_abc_to_quaternion(frame[3], frame[4], frame[5])
+    msg = PoseStamped()
+    msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    position = msg.pose.position
+    position.x, position.y, position.z = (frame[0] / MM_PER_M, frame[1] / MM_PER_M,
+                                          frame[2] / MM_PER_M)
+    orientation = msg.pose.orientation
+    orientation.x, orientation.y, orientation.z, orientation.w = qx, qy, qz, qw
+    return msg
 
 
 def correction_from_msg(msg: PoseCorrection) -> tuple[np.ndarray, np.ndarray]:

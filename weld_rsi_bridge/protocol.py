@@ -340,12 +340,26 @@ def _value(text: str):
         return text
 
 
-def parse_datagram(data: bytes, expect_root: str | None = None) -> Datagram:
+_ELEMENT_RES: dict[str, re.Pattern] = {}
+
+
+def _element_re(name: str) -> re.Pattern:
+    pattern = _ELEMENT_RES.get(name)
+    if pattern is None:
+        pattern = re.compile(rf'<{name}((?:\s+\w+="[^"<>]*")*)\s*/>|<{name}>([^<]*)</{name}>')
+        _ELEMENT_RES[name] = pattern
+    return pattern
+
+
+def parse_datagram(data: bytes, expect_root: str | None = None,
+                   elements: tuple[str, ...] | None = None) -> Datagram:
     """Parse one RSI datagram strictly.
 
     Args:
         data: The UDP payload.
         expect_root: ``Rob`` or ``Sen`` to require that root, None for either.
+        elements: Extract only these elements (the whole document is still
+            validated); None for all. The bridge reads RIst, RSol and Delay only.
 
     Returns:
         The datagram.
@@ -370,11 +384,22 @@ def parse_datagram(data: bytes, expect_root: str | None = None) -> Datagram:
         raise MalformedDatagram(f'<{root_name}>: the body is not a sequence of RSI elements: '
                                 f'{body[:60]!r}')
     values: dict = {}
-    for name, attributes in _EMPTY_RE.findall(body):
-        for attribute, text_value in _ATTR_RE.findall(attributes):
-            values[f'{name}.{attribute}'] = _value(text_value)
-    for name, text_value in _TEXT_RE.findall(body):
-        values[name] = _value(text_value)
+    if elements is None:
+        for name, attributes in _EMPTY_RE.findall(body):
+            for attribute, text_value in _ATTR_RE.findall(attributes):
+                values[f'{name}.{attribute}'] = _value(text_value)
+        for name, text_value in _TEXT_RE.findall(body):
+            values[name] = _value(text_value)
+    else:
+        for name in elements + ('IPOC',):
+            match = _element_re(name).search(body)
+            if match is None:
+                continue
+            if match.group(2) is not None:
+                values[name] = _value(match.group(2))
+            else:
+                for attribute, text_value in _ATTR_RE.findall(match.group(1)):
+                    values[f'{name}.{attribute}'] = _value(text_value)
     ipoc_text = values.pop('IPOC', None)
     if not isinstance(ipoc_text, float) or not ipoc_text.is_integer() or ipoc_text < 0:
         raise MalformedDatagram(f'<{root_name}> has no valid IPOC (got {ipoc_text!r})')

@@ -197,10 +197,31 @@ class LinearMove:
         n = max(1, math.ceil(profile.duration_s / self.cycle_s - 1e-9))
         t = np.arange(1, n + 1) * self.cycle_s
         s, v = profile.sample(t)
-        s = s0_mm + s
-        self._s = s
-        self._v = v
-        self._t = t0_s + t
+        self._set_samples(s0_mm + s, v, t0_s + t)
+
+    def _set_samples(self, s: np.ndarray, v: np.ndarray, t: np.ndarray) -> None:
+        """Precompute every cycle's pose (vectorised Slerp): a cycle is then a lookup."""
+        self._s, self._v, self._t = s, v, t
+        if self.path_length_mm <= _MIN_LENGTH_MM:
+            f = np.ones_like(s)
+        else:
+            f = np.minimum(1.0, s / self.path_length_mm)
+        self._positions = self.start_position_mm + f[:, None] * (
+            self.target_position_mm - self.start_position_mm)
+        if self.angle_deg > 0:
+            self._rotations = self._slerp(f).as_matrix()
+        else:
+            self._rotations = np.broadcast_to(self.start_rotation, (len(s), 3, 3))
+        end = f >= 1.0
+        self._positions[end] = self.target_position_mm
+        if self.angle_deg > 0:
+            self._rotations[end] = self.target_rotation
+        if self._weave_axis is not None and self.peak_speed > 0:
+            shape = weave_shape(self.weave.pattern, self.weave.frequency_hz * t)
+            amplitude = 0.5 * self.weave.width_mm * (v / self.peak_speed) * shape
+            self._offsets = amplitude[:, None] * self._weave_axis
+        else:
+            self._offsets = None
         self._index = 0
 
     def _stop_profile(self, s0_mm: float, v0_mm_s: float) -> tuple[np.ndarray, np.ndarray, int]:
@@ -254,9 +275,7 @@ class LinearMove:
         self.cancelled = True
         s, v, _ = self._stop_profile(self.distance_mm, self.speed_now_mm_s)
         t0 = float(self._t[self._index - 1]) if self._index > 0 else 0.0
-        self._s, self._v = s, v
-        self._t = t0 + np.arange(1, len(s) + 1) * self.cycle_s
-        self._index = 0
+        self._set_samples(s, v, t0 + np.arange(1, len(s) + 1) * self.cycle_s)
 
     def pose_at_distance(self, s_mm: float) -> tuple[np.ndarray, np.ndarray]:
         """Nominal (rotation, position mm) at path distance ``s_mm`` (no weave)."""
@@ -266,24 +285,17 @@ class LinearMove:
         rotation = self._slerp([f]).as_matrix()[0] if self.angle_deg > 0 else self.start_rotation
         return rotation, self.start_position_mm + f * (self.target_position_mm - self.start_position_mm)
 
-    def step(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def step(self) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """Advance one RSI cycle.
 
         Returns:
-            (rotation 3x3, nominal position mm, weave offset mm) in base; the
-            commanded position is nominal + weave (+ sensor corrections).
+            (rotation 3x3, nominal position mm, weave offset mm or None) in base;
+            the commanded position is nominal + weave (+ sensor corrections).
         """
         if self.done:
             rotation, position = self.pose_at_distance(self.distance_mm)
-            return rotation, position, np.zeros(3)
-        s = float(self._s[self._index])
-        v = float(self._v[self._index])
-        t = float(self._t[self._index])
+            return rotation, position, None
+        i = self._index
         self._index += 1
-        rotation, position = self.pose_at_distance(s)
-        offset = np.zeros(3)
-        if self._weave_axis is not None and self.peak_speed > 0:
-            envelope = v / self.peak_speed
-            shape = float(weave_shape(self.weave.pattern, self.weave.frequency_hz * t))
-            offset = (0.5 * self.weave.width_mm * envelope * shape) * self._weave_axis
-        return rotation, position, offset
+        offset = None if self._offsets is None else self._offsets[i]
+        return self._rotations[i], self._positions[i], offset

@@ -30,7 +30,8 @@ from weld_rsi_bridge.safety import Watchdog
 
 # Python hands the GIL over every 5 ms by default: a busy ROS thread could then
 # hold the RSI thread past a 4 ms cycle. The bridge process uses 0.5 ms.
-SWITCH_INTERVAL_S = 0.0005
+SWITCH_INTERVAL_S = 0.0001
+_BRIDGE_ELEMENTS = ('RIst', 'RSol', 'Delay')
 
 
 class RsiServer:
@@ -152,7 +153,7 @@ class RsiServer:
                 continue
             self.received += 1
             try:
-                datagram = parse_datagram(data, 'Rob')
+                datagram = parse_datagram(data, 'Rob', _BRIDGE_ELEMENTS)
                 if self.watchdog.expired(now):
                     controller.submit(('gap',))
                 reply = controller.step(datagram)

@@ -152,7 +152,8 @@ class RsiRobot:
     def __init__(self, config: RsiConfig, start_frame: tuple[float, ...], mode: str = 'relative',
                  cycle_s: float = 0.004, timeout_cycles: int = 100,
                  limits: CorrectionLimits | None = None, ipoc_start: int = 435413237,
-                 stop_key: str = 'Stop', model: KinematicModel | None = None):
+                 stop_key: str = 'Stop', model: KinematicModel | None = None,
+                 joints_every_n_cycles: int = 1):
         """Set up the controller (RSI active, at ``start_frame``).
 
         Args:
@@ -165,6 +166,9 @@ class RsiRobot:
             ipoc_start: First IPOC (it advances by the cycle in ms).
             stop_key: RECEIVE field that stops RSI when non-zero.
             model: Kinematic model for the joint values.
+            joints_every_n_cycles: Update AIPos every N moving cycles (1: every cycle;
+                more saves the inverse kinematics in fast mode; cartesian RIst is
+                always exact).
 
         Raises:
             SimRobotError: Bad mode, cycle or timeout, or RECEIVE without RKorr.
@@ -182,13 +186,16 @@ class RsiRobot:
         self.timeout_cycles = int(timeout_cycles)
         self.limits = limits or CorrectionLimits()
         self.model = model or KinematicModel()
+        self.joints_every_n_cycles = max(1, int(joints_every_n_cycles))
         self.format = rob_format(config)
+        self._plan = self._plan_datagram()
         holdon = config.receive_holdon()
         self._korr_keys = [f'RKorr.{a}' for a in CARTESIAN_AXES]
         missing = [k for k in self._korr_keys if k not in holdon]
         if missing:
             raise SimRobotError(f'RECEIVE has no {", ".join(missing)}')
         self._holdon = holdon
+        self._receive_elements = tuple(dict.fromkeys(k.split('.')[0] for k in holdon))
         self.stop_key = stop_key if stop_key in holdon else None
         self.ipoc = int(ipoc_start)
         self.sim_time_s = 0.0
@@ -214,29 +221,42 @@ class RsiRobot:
         self.out_of_reach = False
         self._last_fields = {k: 0.0 for k in self._holdon}
         self._last_absolute = (0.0,) * 6
+        self._rotation_bound_deg = 0.0
+        self._since_joints = 0
         self._reply = None
 
     # --- one cycle -------------------------------------------------------------
 
-    def datagram(self) -> bytes:
-        """The ``<Rob>`` datagram of the current cycle."""
-        values = []
+    def _plan_datagram(self) -> list[tuple[str, int]]:
+        plan = []
         for key in self.format.keys:
             element, _, axis = key.partition('.')
-            if element == 'RIst':
-                values.append(self.frame[CARTESIAN_AXES.index(axis)])
-            elif element == 'RSol':
-                values.append(self.start_frame[CARTESIAN_AXES.index(axis)])
-            elif element == 'AIPos':
-                values.append(self.joints[JOINT_AXES.index(axis)])
-            elif element == 'ASPos':
-                values.append(self.start_joints[JOINT_AXES.index(axis)])
+            if element in ('RIst', 'RSol'):
+                plan.append((element, CARTESIAN_AXES.index(axis)))
+            elif element in ('AIPos', 'ASPos'):
+                plan.append((element, JOINT_AXES.index(axis)))
             elif element == 'Delay':
-                values.append(self.delay)
+                plan.append(('Delay', 0))
             elif element == 'Digout' and axis[1:].isdigit():
-                values.append((self.digital_outputs >> (int(axis[1:]) - 1)) & 1)
+                plan.append(('Digout', int(axis[1:]) - 1))
             else:
+                plan.append(('zero', 0))     # configured but not simulated (EIPos, MACur...)
+        return plan
+
+    def datagram(self) -> bytes:
+        """The ``<Rob>`` datagram of the current cycle."""
+        sources = {'RIst': self.frame, 'RSol': self.start_frame, 'AIPos': self.joints,
+                   'ASPos': self.start_joints}
+        values = []
+        for source, index in self._plan:
+            if source == 'Delay':
+                values.append(self.delay)
+            elif source == 'Digout':
+                values.append((self.digital_outputs >> index) & 1)
+            elif source == 'zero':
                 values.append(0)
+            else:
+                values.append(sources[source][index])
         return self.format.format(tuple(values), self.ipoc)
 
     def offer_reply(self, data: bytes) -> str:
@@ -247,7 +267,7 @@ class RsiRobot:
             reply in the same cycle is ignored).
         """
         try:
-            datagram = parse_datagram(data, 'Sen')
+            datagram = parse_datagram(data, 'Sen', self._receive_elements)
             fields = {k: datagram.values[k] for k in self._holdon if k in datagram.values}
             for key in self._korr_keys:
                 value = fields.get(key)
@@ -298,15 +318,30 @@ class RsiRobot:
         self.stop_reason = reason
 
     def _apply(self, correction: tuple[float, ...]) -> None:
-        if self.mode == 'absolute':
-            new_r, new_p = apply_correction(self.start_rotation, self.start_position_mm, correction)
-        else:
-            new_r, new_p = apply_correction(self.rotation, self.position_mm, correction)
-        step_mm = float(np.linalg.norm(new_p - self.position_mm))
-        step_deg = rotation_angle_deg(new_r @ self.rotation.T)
-        offset = new_p - self.start_position_mm
-        offset_deg = rotation_angle_deg(new_r @ self.start_rotation.T)
         lim = self.limits
+        rotates = correction[3] != 0.0 or correction[4] != 0.0 or correction[5] != 0.0
+        if self.mode == 'absolute':
+            if correction == self._last_absolute:
+                return                                     # holding: nothing moves
+            new_r, new_p = apply_correction(self.start_rotation, self.start_position_mm, correction)
+            step_deg = rotation_angle_deg(new_r @ self.rotation.T)
+            offset_deg = rotation_angle_deg(new_r @ self.start_rotation.T) if rotates else 0.0
+        else:
+            if not rotates and correction[0] == 0.0 and correction[1] == 0.0 and correction[2] == 0.0:
+                return                                     # a zero increment holds
+            if rotates:
+                new_r, new_p = apply_correction(self.rotation, self.position_mm, correction)
+                step_deg = rotation_angle_deg(new_r @ self.rotation.T)
+            else:
+                new_r = self.rotation
+                new_p = self.position_mm + np.array(correction[:3])
+                step_deg = 0.0
+            # Sum of step angles bounds the total rotation: the exact angle only near the limit.
+            self._rotation_bound_deg += step_deg
+            offset_deg = rotation_angle_deg(new_r @ self.start_rotation.T) \
+                if self._rotation_bound_deg > lim.max_offset_deg else 0.0
+        step_mm = float(np.linalg.norm(new_p - self.position_mm))
+        offset = new_p - self.start_position_mm
         if step_mm > lim.max_step_mm or step_deg > lim.max_step_deg:
             self._stop(f'correction limit: step {step_mm:.4f} mm / {step_deg:.4f} deg in one cycle '
                        f'(limits {lim.max_step_mm} mm / {lim.max_step_deg} deg)')
@@ -316,14 +351,17 @@ class RsiRobot:
                        f'{offset_deg:.3f} deg from the RSI start (limits {lim.max_offset_mm} mm / '
                        f'{lim.max_offset_deg} deg)')
             return
-        if step_mm == 0.0 and step_deg == 0.0:
-            return
+        if self.mode == 'absolute':
+            self._last_absolute = correction
         self.rotation, self.position_mm = new_r, new_p
         self.frame = rp_to_frame(new_r, new_p)
-        joints = inverse_kinematics(self.model, new_r, new_p)
-        self.out_of_reach = joints is None
-        if joints is not None:
-            self.joints = joints
+        self._since_joints += 1
+        if self._since_joints >= self.joints_every_n_cycles:
+            self._since_joints = 0
+            joints = inverse_kinematics(self.model, new_r, new_p)
+            self.out_of_reach = joints is None
+            if joints is not None:
+                self.joints = joints
 
 
 # --- the UDP loop ----------------------------------------------------------------

@@ -28,10 +28,10 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from weld_core.conversions import pose_to_stamped, seconds_to_stamp
-from weld_core.frames import Pose, homogeneous
+from weld_core.conversions import seconds_to_stamp
 from weld_core.node_runner import run_node
 from weld_core.qos import CLOCK_QOS, LATCHED_QOS, STATE_QOS
+from weld_rsi_bridge.conversions import frame_to_stamped
 from weld_rsi_bridge.protocol import load_rsi_config
 from weld_sim.rsi_robot import CorrectionLimits, KinematicModel, RsiRobot, RsiRobotLoop
 
@@ -56,7 +56,8 @@ class SimRobotNode(Node):
                                   p['max_step_deg'])
         self.robot = RsiRobot(config, tuple(p['start_pose']), p['correction_mode'],
                               p['cycle_ms'] / 1000.0, p['timeout_cycles'], limits,
-                              model=KinematicModel(tool_x_mm=p['tool_x_mm']))
+                              model=KinematicModel(tool_x_mm=p['tool_x_mm']),
+                              joints_every_n_cycles=p['joints_every_n_cycles'])
         self.robot.sim_time_s = p['sim_start_time_s']
         self._fast = p['fast_mode']
         self._clock_every = p['clock_every_n_cycles']
@@ -106,6 +107,8 @@ class SimRobotNode(Node):
         declare('start_pose', DEFAULT_START, 'TCP pose where RSI starts: X, Y, Z mm, A, B, C deg')
         declare('tool_x_mm', 150.0, 'flange to TCP along flange X (kinematic model), mm',
                 value_range=(0.0, 500.0))
+        declare('joints_every_n_cycles', 1, 'update AIPos (inverse kinematics) every N moving '
+                'cycles; RIst is exact every cycle', value_range=(1, 1000))
         declare('timeout_cycles', 100, 'late cycles in a row that stop RSI (KSS29002)',
                 value_range=(1, 100000))
         declare('max_offset_mm', 1000.0, 'correction limit: total offset per axis from the RSI '
@@ -140,8 +143,7 @@ class SimRobotNode(Node):
         if self._fast and robot.cycles % self._clock_every == 0:
             self._clock_pub.publish(ClockMsg(clock=seconds_to_stamp(robot.sim_time_s)))
         if robot.cycles % self._pose_every == 0:
-            pose = Pose.from_matrix(homogeneous(robot.rotation, robot.position_mm))
-            self._pose_pub.publish(pose_to_stamped(pose, 'base', self._stamp()))
+            self._pose_pub.publish(frame_to_stamped(robot.frame, self._stamp()))
 
     def _publish_status(self) -> None:
         robot = self.robot

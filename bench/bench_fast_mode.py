@@ -1,0 +1,145 @@
+"""Fast mode: how much faster than real time the simulated cell runs on this machine.
+
+sim_robot (fast_mode, no real-time cap) and rsi_bridge run as their own
+processes, as in a job; this process sends a long weaving move over the
+``/rsi/move_linear`` action and watches ``/clock``. The ratio is sim time /
+wall time over the move. With ``--with-sensors`` the other simulated nodes
+(sim_profiler, sim_camera, sim_welder), when their modules exist, run too.
+Prints JSON.
+
+    .venv/bin/python bench/bench_fast_mode.py [--cycle-ms 4] [--with-sensors]
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import os
+import platform
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / 'test'))
+
+CONFIG = REPO / 'config' / 'rsi' / 'sim' / 'RSI_EthernetConfig_relative.xml'
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(('127.0.0.1', 0))
+        return s.getsockname()[1]
+
+
+def node(module: str, *parameters: str) -> subprocess.Popen:
+    args = [sys.executable, '-m', module, '--ros-args', '--log-level', 'warn']
+    for p in parameters:
+        args += ['-p', p]
+    return subprocess.Popen(args, cwd=str(REPO), env=dict(os.environ, PYTHONUNBUFFERED='1'),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
+def main() -> None:
+    from conftest import isolated_ros_env
+    isolated_ros_env()
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--cycle-ms', type=int, default=4, choices=(4, 12))
+    parser.add_argument('--length-mm', type=float, default=200.0)
+    parser.add_argument('--speed-mm-s', type=float, default=5.0)
+    parser.add_argument('--with-sensors', action='store_true')
+    parser.add_argument('--bridge-sim-time', default='true', choices=('true', 'false'))
+    parser.add_argument('--clock-every', type=int, default=2)
+    parser.add_argument('--pose-every', type=int, default=2)
+    args = parser.parse_args()
+
+    import rclpy
+    from rclpy.action import ActionClient
+    from rclpy.executors import SingleThreadedExecutor
+    from rosgraph_msgs.msg import Clock
+
+    from weld_core.conversions import pose_to_stamped, stamp_to_seconds
+    from weld_core.frames import Pose
+    from weld_core.qos import CLOCK_QOS
+    from weld_interfaces.action import MoveLinear
+
+    port = free_port()
+    processes = [
+        node('weld_rsi_bridge.rsi_bridge_node', f'rsi_config:={CONFIG}', f'port:={port}',
+             'bind_ip:=127.0.0.1', f'cycle_ms:={args.cycle_ms}', f'use_sim_time:={args.bridge_sim_time}',
+             f'pose_publish_every_n:={args.pose_every}'),
+        node('weld_sim.sim_robot_node', f'rsi_config:={CONFIG}', 'fast_mode:=true',
+             'pc_ip:=127.0.0.1', f'pc_port:={port}', f'cycle_ms:={args.cycle_ms}',
+             f'pose_every_n_cycles:={args.pose_every}', f'clock_every_n_cycles:={args.clock_every}'),
+    ]
+    sensors = []
+    if args.with_sensors:
+        for name in ('sim_profiler', 'sim_camera', 'sim_welder'):
+            module = f'weld_sim.{name}_node'
+            if importlib.util.find_spec(module) is not None:
+                processes.append(node(module, 'use_sim_time:=true'))
+                sensors.append(name)
+    rclpy.init()
+    client = rclpy.create_node('bench_fast_mode')
+    clock = {'first': None, 'last': None}
+
+    def on_clock(msg):
+        t = (stamp_to_seconds(msg.clock), time.monotonic())
+        if clock['first'] is None:
+            clock['first'] = t
+        clock['last'] = t
+
+    client.create_subscription(Clock, '/clock', on_clock, CLOCK_QOS)
+    executor = SingleThreadedExecutor()
+    executor.add_node(client)
+    action = ActionClient(client, MoveLinear, '/rsi/move_linear')
+    try:
+        deadline = time.monotonic() + 30
+        while (clock['last'] is None or not action.server_is_ready()) and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.1)
+        target = Pose.from_kuka(350.0, 200.0 + args.length_mm, 150.0, 0.0, 90.0, 0.0)
+        goal = MoveLinear.Goal(target=pose_to_stamped(target, 'base', client.get_clock().now().to_msg()),
+                               speed=args.speed_mm_s / 1000.0, acceleration=0.5,
+                               weave_width=0.003, weave_frequency=1.5, weave_pattern='sine')
+        future = action.send_goal_async(goal)
+        while not future.done():
+            executor.spin_once(timeout_sec=0.05)
+        handle = future.result()
+        start = clock['last']
+        result_future = handle.get_result_async()
+        while not result_future.done():
+            executor.spin_once(timeout_sec=0.05)
+        end = clock['last']
+        result = result_future.result().result
+        sim_s = end[0] - start[0]
+        wall_s = end[1] - start[1]
+        print(json.dumps({
+            'bench': 'fast_mode', 'date': time.strftime('%Y-%m-%d %H:%M:%S'),
+            'machine': f'{platform.node()} {os.cpu_count()} cpu {platform.machine()}',
+            'load_average_1min': round(os.getloadavg()[0], 2),
+            'cycle_ms': args.cycle_ms, 'clock_every_n_cycles': args.clock_every,
+            'pose_every_n_cycles': args.pose_every, 'bridge_use_sim_time': args.bridge_sim_time,
+            'nodes': ['sim_robot', 'rsi_bridge'] + sensors,
+            'move': {'length_mm': args.length_mm, 'speed_mm_s': args.speed_mm_s,
+                     'weave_mm': 3.0, 'success': result.success,
+                     'final_error_mm': round(result.position_error * 1000.0, 6)},
+            'sim_time_s': round(sim_s, 3), 'wall_time_s': round(wall_s, 3),
+            'real_time_factor': round(sim_s / wall_s, 2)}, indent=2))
+    finally:
+        client.destroy_node()
+        rclpy.try_shutdown()
+        for p in processes:
+            p.terminate()
+        for p in processes:
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+
+
+if __name__ == '__main__':
+    main()

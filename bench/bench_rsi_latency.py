@@ -1,0 +1,174 @@
+"""RSI reply latency of rsi_bridge against the simulated controller, beside a bare UDP echo.
+
+The controller side runs here (the RSI logic of weld_sim.rsi_robot on a 4 ms
+wall-clock schedule, timing each reply); the bridge runs as its own process
+(the real ``rsi_bridge`` node, publishing /rsi/tcp_pose every cycle). The
+floor is a bare Python UDP echo process measured the same way in the same run.
+Both are measured idle and with the other core loaded by a busy-loop process.
+
+Reported per run: p50, p99, p99.9, max (ms), replies later than 4 ms, late
+cycles (no reply before the next datagram), and RSI timeouts (100 late cycles
+in a row, KSS29002). Prints JSON.
+
+    .venv/bin/python bench/bench_rsi_latency.py [--duration 60]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from weld_rsi_bridge.protocol import load_rsi_config  # noqa: E402
+from weld_sim.rsi_robot import RsiRobot  # noqa: E402
+
+CONFIG = REPO / 'config' / 'rsi' / 'sim' / 'RSI_EthernetConfig_relative.xml'
+CYCLE_S = 0.004
+TIMEOUT = 100
+
+ECHO = '''
+import socket, sys
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+s.bind(("127.0.0.1", 0))
+print(s.getsockname()[1], flush=True)
+while True:
+    data, address = s.recvfrom(65536)
+    s.sendto(data, address)
+'''
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(('127.0.0.1', 0))
+        return s.getsockname()[1]
+
+
+def measure(port: int, duration_s: float, echo: bool) -> dict:
+    """Run the controller side for ``duration_s`` at 250 Hz against 127.0.0.1:port."""
+    robot = RsiRobot(load_rsi_config(CONFIG), (350.0, 200.0, 150.0, 0.0, 90.0, 0.0),
+                     timeout_cycles=10 ** 9)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(('127.0.0.1', 0))
+    latencies = []
+    late = timeouts = late_in_row = 0
+    # Warm-up: let the bridge lock on and discovery settle.
+    warmup_end = time.monotonic() + 2.0
+    next_send = time.monotonic()
+    end = warmup_end + duration_s
+    while True:
+        now = time.monotonic()
+        if now >= end:
+            break
+        data = robot.datagram()
+        sent = time.perf_counter()
+        sock.sendto(data, ('127.0.0.1', port))
+        next_send += CYCLE_S
+        if next_send < now - CYCLE_S:
+            next_send = now + CYCLE_S
+        answered = None
+        while True:
+            remaining = next_send - time.monotonic()
+            if remaining <= 0:
+                break
+            sock.settimeout(remaining)
+            try:
+                reply, _ = sock.recvfrom(65536)
+            except TimeoutError:
+                break
+            if echo:
+                ok = reply == data
+            else:
+                ok = robot.offer_reply(reply) == 'accepted'
+            if ok and answered is None:
+                answered = time.perf_counter() - sent
+        robot.end_cycle()
+        if now < warmup_end:
+            continue
+        if answered is None:
+            late += 1
+            late_in_row += 1
+            if late_in_row == TIMEOUT:
+                timeouts += 1
+        else:
+            late_in_row = 0
+            latencies.append(answered)
+    sock.close()
+    lat_ms = np.array(latencies) * 1e3
+    return {
+        'load_average_1min_at_end': round(os.getloadavg()[0], 2),
+        'cycles': int(len(latencies) + late),
+        'p50_ms': round(float(np.percentile(lat_ms, 50)), 4),
+        'p99_ms': round(float(np.percentile(lat_ms, 99)), 4),
+        'p99_9_ms': round(float(np.percentile(lat_ms, 99.9)), 4),
+        'max_ms': round(float(lat_ms.max()), 4),
+        'replies_over_4ms': int(np.sum(lat_ms > 4.0)),
+        'late_cycles': int(late),
+        'rsi_timeouts': int(timeouts),
+    }
+
+
+def start_bridge(port: int) -> subprocess.Popen:
+    env = dict(os.environ, PYTHONUNBUFFERED='1')
+    return subprocess.Popen(
+        [sys.executable, '-m', 'weld_rsi_bridge.rsi_bridge_node', '--ros-args',
+         '-p', f'rsi_config:={CONFIG}', '-p', f'port:={port}', '-p', 'bind_ip:=127.0.0.1',
+         '-p', 'ros_timeout_s:=0.0', '--log-level', 'warn'],
+        cwd=str(REPO), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
+def run(duration_s: float) -> dict:
+    echo = subprocess.Popen([sys.executable, '-c', ECHO], stdout=subprocess.PIPE, text=True)
+    echo_port = int(echo.stdout.readline())
+    bridge_port = free_port()
+    bridge = start_bridge(bridge_port)
+    time.sleep(3.0)
+    results = {}
+    try:
+        for load in ('idle', 'loaded'):
+            burner = None
+            if load == 'loaded':
+                burner = subprocess.Popen([sys.executable, '-c', 'while True: pass'])
+                time.sleep(0.5)
+            try:
+                floor = measure(echo_port, duration_s, echo=True)
+                measured = measure(bridge_port, duration_s, echo=False)
+            finally:
+                if burner is not None:
+                    burner.kill()
+                    burner.wait()
+            results[load] = {'udp_echo_floor': floor, 'rsi_bridge': measured,
+                             'p99_ratio_to_floor': round(measured['p99_ms'] / floor['p99_ms'], 3)}
+    finally:
+        for p in (bridge, echo):
+            p.terminate()
+            p.wait(timeout=10)
+    return results
+
+
+def main() -> None:
+    sys.path.insert(0, str(REPO / 'test'))
+    from conftest import isolated_ros_env       # a free, localhost-only ROS domain
+    isolated_ros_env()
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--duration', type=float, default=60.0, help='seconds per measurement')
+    args = parser.parse_args()
+    results = run(args.duration)
+    print(json.dumps({'bench': 'rsi_latency', 'date': time.strftime('%Y-%m-%d %H:%M:%S'),
+                      'machine': f'{platform.node()} {os.cpu_count()} cpu {platform.machine()}',
+                      'cycle_ms': CYCLE_S * 1e3, 'duration_s_each': args.duration,
+                      'results': results}, indent=2))
+
+
+if __name__ == '__main__':
+    main()
