@@ -3,7 +3,8 @@
 sim_robot (fast_mode, no real-time cap) and rsi_bridge run as their own
 processes, as in a job; this process sends a long weaving move over the
 ``/rsi/move_linear`` action and watches ``/clock``. The ratio is sim time /
-wall time over the move. With ``--with-sensors`` the other simulated nodes
+wall time over the move, from sim_robot's /sim/rsi_status (sim time and the
+wall time it arrives, 5 Hz), so that the bench itself adds no /clock load. With ``--with-sensors`` the other simulated nodes
 (sim_profiler, sim_camera, sim_welder), when their modules exist, run too.
 Prints JSON.
 
@@ -52,29 +53,33 @@ def main() -> None:
     parser.add_argument('--length-mm', type=float, default=200.0)
     parser.add_argument('--speed-mm-s', type=float, default=5.0)
     parser.add_argument('--with-sensors', action='store_true')
-    parser.add_argument('--bridge-sim-time', default='true', choices=('true', 'false'))
+    parser.add_argument('--bridge-sim-time', default='false', choices=('true', 'false'),
+                        help='false (default): the bridge stamps from IPOC, no /clock subscription')
     parser.add_argument('--clock-every', type=int, default=2)
     parser.add_argument('--pose-every', type=int, default=2)
+    parser.add_argument('--joints-every', type=int, default=1)
     args = parser.parse_args()
 
     import rclpy
     from rclpy.action import ActionClient
     from rclpy.executors import SingleThreadedExecutor
-    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import String
 
-    from weld_core.conversions import pose_to_stamped, stamp_to_seconds
+    from weld_core.conversions import pose_to_stamped
     from weld_core.frames import Pose
-    from weld_core.qos import CLOCK_QOS
+    from weld_core.qos import LATCHED_QOS
     from weld_interfaces.action import MoveLinear
 
     port = free_port()
     processes = [
         node('weld_rsi_bridge.rsi_bridge_node', f'rsi_config:={CONFIG}', f'port:={port}',
              'bind_ip:=127.0.0.1', f'cycle_ms:={args.cycle_ms}', f'use_sim_time:={args.bridge_sim_time}',
+             f'stamp_from_ipoc:={"true" if args.bridge_sim_time == "false" else "false"}',
              f'pose_publish_every_n:={args.pose_every}'),
         node('weld_sim.sim_robot_node', f'rsi_config:={CONFIG}', 'fast_mode:=true',
              'pc_ip:=127.0.0.1', f'pc_port:={port}', f'cycle_ms:={args.cycle_ms}',
-             f'pose_every_n_cycles:={args.pose_every}', f'clock_every_n_cycles:={args.clock_every}'),
+             f'pose_every_n_cycles:={args.pose_every}', f'clock_every_n_cycles:={args.clock_every}',
+             f'joints_every_n_cycles:={args.joints_every}'),
     ]
     sensors = []
     if args.with_sensors:
@@ -87,13 +92,14 @@ def main() -> None:
     client = rclpy.create_node('bench_fast_mode')
     clock = {'first': None, 'last': None}
 
-    def on_clock(msg):
-        t = (stamp_to_seconds(msg.clock), time.monotonic())
+    def on_status(msg):
+        # sim_robot's own status (5 Hz): watching /clock here would load the machine.
+        t = (json.loads(msg.data)['sim_time_s'], time.monotonic())
         if clock['first'] is None:
             clock['first'] = t
         clock['last'] = t
 
-    client.create_subscription(Clock, '/clock', on_clock, CLOCK_QOS)
+    client.create_subscription(String, '/sim/rsi_status', on_status, LATCHED_QOS)
     executor = SingleThreadedExecutor()
     executor.add_node(client)
     action = ActionClient(client, MoveLinear, '/rsi/move_linear')
@@ -122,7 +128,7 @@ def main() -> None:
             'machine': f'{platform.node()} {os.cpu_count()} cpu {platform.machine()}',
             'load_average_1min': round(os.getloadavg()[0], 2),
             'cycle_ms': args.cycle_ms, 'clock_every_n_cycles': args.clock_every,
-            'pose_every_n_cycles': args.pose_every, 'bridge_use_sim_time': args.bridge_sim_time,
+            'pose_every_n_cycles': args.pose_every, 'joints_every_n_cycles': args.joints_every, 'bridge_use_sim_time': args.bridge_sim_time,
             'nodes': ['sim_robot', 'rsi_bridge'] + sensors,
             'move': {'length_mm': args.length_mm, 'speed_mm_s': args.speed_mm_s,
                      'weave_mm': 3.0, 'success': result.success,

@@ -28,7 +28,7 @@ from rclpy.parameter import Parameter
 from geometry_msgs.msg import PoseStamped
 from std_srvs.srv import Trigger
 
-from weld_core.conversions import ConversionError, msg_to_pose, msg_to_vector
+from weld_core.conversions import ConversionError, msg_to_pose, msg_to_vector, seconds_to_stamp
 from weld_core.errors import WeldError
 from weld_core.node_runner import run_node
 from weld_core.qos import COMMAND_QOS, STATE_QOS
@@ -90,6 +90,7 @@ class RsiBridgeNode(Node):
                                       f'{self.get_parameter("stop_signal").value!r} field: '
                                       '/rsi/stop only holds the robot')
         port = self.get_parameter('port').value
+        self._stamp_from_ipoc = self.get_parameter('stamp_from_ipoc').value
         self._pose_pub = self.create_publisher(PoseStamped, '/rsi/tcp_pose', STATE_QOS)
         self._state_pub = self.create_publisher(RobotState, '/rsi/state', STATE_QOS)
         self.server = RsiServer(
@@ -153,6 +154,9 @@ class RsiBridgeNode(Node):
                 'sends the stop signal, s (0: off)', value_range=(0.0, 60.0))
         declare('pose_publish_every_n', 1, 'publish /rsi/tcp_pose every N RSI cycles',
                 read_only=True, value_range=(1, 1000))
+        declare('stamp_from_ipoc', False, 'stamp messages with IPOC / 1000 s instead of the node '
+                "clock: in fast mode sim_robot's IPOC is its sim time in ms, so the bridge needs "
+                'no /clock subscription (run it with use_sim_time false)', read_only=True)
         declare('state_rate_hz', 20.0, 'rate of /rsi/state, Hz (wall clock)', read_only=True,
                 value_range=(0.1, 250.0))
         declare('rotation_speed_deg_s', 60.0, 'highest orientation speed of moves, deg/s',
@@ -198,10 +202,16 @@ class RsiBridgeNode(Node):
 
     # --- RSI thread callback -------------------------------------------------------
 
+    def _stamp(self):
+        """Stamp of a message: IPOC / 1000 s (stamp_from_ipoc) or the node clock."""
+        if self._stamp_from_ipoc:
+            return seconds_to_stamp(self.controller.snapshot.ipoc / 1000.0)
+        return self.get_clock().now().to_msg()
+
     def _publish_pose(self, server: RsiServer) -> None:
         frame = server.controller.snapshot.measured_frame
         if frame is not None:
-            self._pose_pub.publish(frame_to_stamped(frame, self.get_clock().now().to_msg()))
+            self._pose_pub.publish(frame_to_stamped(frame, self._stamp()))
 
     # --- ROS side ---------------------------------------------------------------------
 
@@ -221,7 +231,7 @@ class RsiBridgeNode(Node):
         if not server.connected and server.robot_address is not None:
             fault = fault or 'no robot datagrams (watchdog)'
         self._state_pub.publish(state_to_msg(
-            snap, self.get_clock().now().to_msg(), connected=server.connected, mode=self._mode,
+            snap, self._stamp(), connected=server.connected, mode=self._mode,
             late_replies=max(0, snap.robot_delay), malformed=server.malformed,
             foreign=server.foreign, fault=fault))
 
@@ -288,13 +298,12 @@ class RsiBridgeNode(Node):
             feedback = MoveLinear.Feedback(progress=float(handle.progress),
                                            remaining_distance=handle.remaining_mm / MM_PER_M)
             if handle.current_frame is not None:
-                feedback.current_pose = frame_to_stamped(handle.current_frame,
-                                                         self.get_clock().now().to_msg())
+                feedback.current_pose = frame_to_stamped(handle.current_frame, self._stamp())
             goal_handle.publish_feedback(feedback)
         result.success = handle.success
         result.message = handle.message
         if handle.final_frame is not None:
-            result.final_pose = frame_to_stamped(handle.final_frame, self.get_clock().now().to_msg())
+            result.final_pose = frame_to_stamped(handle.final_frame, self._stamp())
         result.position_error = handle.position_error_mm / MM_PER_M
         result.orientation_error = math.radians(handle.orientation_error_deg)
         if handle.success:

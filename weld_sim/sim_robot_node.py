@@ -54,8 +54,11 @@ class SimRobotNode(Node):
             raise ValueError('parameter start_pose needs 6 values: X, Y, Z mm, A, B, C deg')
         limits = CorrectionLimits(p['max_offset_mm'], p['max_offset_deg'], p['max_step_mm'],
                                   p['max_step_deg'])
+        # Fast mode: IPOC (ms) is the sim time, so a bridge can stamp from it (stamp_from_ipoc).
+        ipoc_start = int(round(p['sim_start_time_s'] * 1000)) if p['fast_mode'] else 435413237
         self.robot = RsiRobot(config, tuple(p['start_pose']), p['correction_mode'],
                               p['cycle_ms'] / 1000.0, p['timeout_cycles'], limits,
+                              ipoc_start=ipoc_start,
                               model=KinematicModel(tool_x_mm=p['tool_x_mm']),
                               joints_every_n_cycles=p['joints_every_n_cycles'])
         self.robot.sim_time_s = p['sim_start_time_s']
@@ -155,9 +158,8 @@ class SimRobotNode(Node):
         while self.loop.events:
             message = self.loop.events.pop(0)
             self.get_logger().warning(message)
-        if key != self._last_status or robot.cycles % 50 == 0:
-            self._last_status = key
-            self._status_pub.publish(String(data=json.dumps(status)))
+        self._last_status = key
+        self._status_pub.publish(String(data=json.dumps(status)))
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         was = self.robot.stop_reason
