@@ -219,15 +219,15 @@ def _fit_line(u: np.ndarray, v: np.ndarray, band: float, iterations: int = 6) ->
     # wide Tukey window that the iterations narrow to the final cutoff
     half = u.size // 2
     order = np.argsort(u, kind='stable')
-    a = np.array([np.median(u[order[:half]]), np.median(v[order[:half]])])
-    b = np.array([np.median(u[order[half:]]), np.median(v[order[half:]])])
+    a = np.array([_median(u[order[:half]]), _median(v[order[:half]])])
+    b = np.array([_median(u[order[half:]]), _median(v[order[half:]])])
     d0 = b - a
     norm = float(np.hypot(*d0))
     if norm < 1e-9:
         return None
     d0 /= norm
     r0 = (u - a[0]) * d0[1] - (v - a[1]) * d0[0]
-    start_cut = max(cutoff, 3.0 * 1.4826 * float(np.median(np.abs(r0 - np.median(r0)))))
+    start_cut = max(cutoff, 3.0 * 1.4826 * float(_median(np.abs(r0 - _median(r0)))))
     w = np.where(np.abs(r0) < start_cut, (1.0 - (r0 / start_cut) ** 2) ** 2, 0.0)
     line = None
     for _ in range(iterations):
@@ -248,10 +248,19 @@ def _fit_line(u: np.ndarray, v: np.ndarray, band: float, iterations: int = 6) ->
         inl = np.abs(r) < band
         rms = float(np.sqrt(np.mean(r[inl] ** 2))) if inl.any() else math.inf
         line = _Line(np.array([cu, cv]), d, rms, int(inl.sum()))
-        if np.allclose(new_w, w, atol=1e-4):
+        if float(np.max(np.abs(new_w - w))) < 1e-4:
             break
         w = new_w
     return line
+
+
+def _median(values: np.ndarray) -> float:
+    """Median of a non-empty array (np.partition: a fraction of np.median's overhead)."""
+    v = np.asarray(values, dtype=float).ravel()
+    k = v.size // 2
+    part = np.partition(v, (k - 1, k) if v.size % 2 == 0 and v.size > 1 else k)
+    return float(0.5 * (part[k - 1] + part[k])) if v.size % 2 == 0 and v.size > 1 else \
+        float(part[k])
 
 
 def _quality(rms: float, noise: float) -> float:
@@ -319,8 +328,8 @@ def extract_profile_features(x_mm: np.ndarray, z_mm: np.ndarray,
     for _ in range(6):
         c, s = math.cos(tilt), math.sin(tilt)
         ul, hl = u0 * c + h0 * s, -u0 * s + h0 * c        # rotate by -tilt
-        lvl_l = float(np.median(hl[:edge]))
-        lvl_r = float(np.median(hl[-edge:]))
+        lvl_l = float(_median(hl[:edge]))
+        lvl_r = float(_median(hl[-edge:]))
         in_l = np.abs(hl - lvl_l) < band
         in_r = np.abs(hl - lvl_r) < band
         # only the outer runs: points of the top surfaces, not of a fill level
@@ -342,8 +351,8 @@ def extract_profile_features(x_mm: np.ndarray, z_mm: np.ndarray,
     c, s = math.cos(tilt), math.sin(tilt)
     ul, hl = u0 * c + h0 * s, -u0 * s + h0 * c
     n = u0.size
-    top_l = float(np.median(hl[:run_l]))
-    top_r = float(np.median(hl[-run_r:]))
+    top_l = float(_median(hl[:run_l]))
+    top_r = float(_median(hl[-run_r:]))
     d = top_l - hl                          # depth below the left top surface, mm
     misalignment = top_r - top_l            # high-low: right top above the left one, mm
     top_res = np.concatenate((hl[:run_l] - top_l, hl[-run_r:] - top_r))
@@ -371,7 +380,7 @@ def extract_profile_features(x_mm: np.ndarray, z_mm: np.ndarray,
     gu, gd, gdf = ul[g0:g1], d[g0:g1], df[g0:g1]
     deepest = float(np.percentile(gdf, 95))
     deep = gdf > deepest - 0.5
-    mid = float(np.median(gu[deep])) if deep.any() else 0.5 * (gu[0] + gu[-1])
+    mid = float(_median(gu[deep])) if deep.any() else 0.5 * (gu[0] + gu[-1])
     walls = []
     for side_sign in (-1, 1):
         sel = (gu < mid) if side_sign < 0 else (gu > mid)
@@ -405,7 +414,7 @@ def extract_profile_features(x_mm: np.ndarray, z_mm: np.ndarray,
     under_vertex = gd > vertex_depth + band
     on_l = (np.abs(wl.residual(gu, -gd)) < band) & ~under_vertex
     on_r = (np.abs(wr.residual(gu, -gd)) < band) & ~under_vertex
-    spacing = float(np.median(np.diff(u0)))
+    spacing = float(_median(np.diff(u0)))
     steady = np.abs(gd - gdf) < 3.0 * band          # not a spike
     bottom = ~on_l & ~on_r & steady & (gdf > 0.5 * deepest)
     kind = 'empty'
@@ -554,16 +563,10 @@ def _first_run(mask: np.ndarray, from_start: bool, max_hole: int = 3) -> int:
     """Length of the True run at the start (or end) of a mask; holes of up to
     ``max_hole`` samples (spikes) do not end it."""
     m = mask if from_start else mask[::-1]
-    end = 0
-    misses = 0
-    for i, inside in enumerate(m):
-        if inside:
-            end, misses = i + 1, 0
-        else:
-            misses += 1
-            if misses > max_hole:
-                break
-    return end
+    long_holes = [a for a, b in _runs(~m) if b - a > max_hole and b < m.size]
+    limit = long_holes[0] if long_holes else m.size
+    true_idx = np.flatnonzero(m[:limit])
+    return int(true_idx[-1] + 1) if true_idx.size else 0
 
 
 def _wall_end(inliers: np.ndarray, u: np.ndarray, from_left: bool, barrier: np.ndarray,
@@ -599,7 +602,7 @@ def _intersect(a: _Line, b: _Line) -> np.ndarray | None:
 
 def _robust_location(values: np.ndarray, band: float) -> float:
     """Tukey-biweight location, started at the median."""
-    loc = float(np.median(values))
+    loc = float(_median(values))
     cutoff = 3.0 * band
     for _ in range(5):
         r = values - loc

@@ -293,15 +293,43 @@ def aggregate_feature(values: np.ndarray, directions: np.ndarray) -> FeatureStat
                        finite - int(kept.size))
 
 
-def _step_indices(bevel_mm: np.ndarray, step_mm: float) -> tuple[int | None, int | None]:
-    """First rising and last falling step of the (filtered) bevel-height sequence."""
-    filtered = median_filter(bevel_mm, size=3, mode='nearest') if bevel_mm.size >= 3 else bevel_mm
-    diff = np.diff(filtered)
-    rises = np.flatnonzero(diff > step_mm)
-    falls = np.flatnonzero(diff < -step_mm)
-    start = int(rises[0]) + 1 if rises.size else None
-    end = int(falls[-1]) if falls.size else None
+def _edges(bevel_mm: np.ndarray, plateau_mm: float, step_mm: float,
+           tolerance_mm: float = 1.0) -> tuple[int | None, int | None]:
+    """Indices of the first and last full profile of the specimen in a bevel sequence.
+
+    A profile is on the specimen when its bevel height is within
+    ``tolerance_mm`` of the plateau (the median); an edge exists where the
+    3-tap median-filtered sequence steps from more than ``step_mm`` below
+    the plateau (the paper's 5 mm rule) onto it. Profiles cut partly by an
+    oblique laser plane at an end face are thus not counted as full ones.
+    """
+    if plateau_mm <= step_mm or bevel_mm.size < 2:
+        return None, None
+    f = median_filter(bevel_mm, size=3, mode='nearest') if bevel_mm.size >= 3 else bevel_mm
+    on = np.abs(bevel_mm - plateau_mm) < tolerance_mm
+    if not on.any():
+        return None, None
+    first, last = int(np.argmax(on)), int(on.size - 1 - np.argmax(on[::-1]))
+    start = first if first > 0 and f[:first].min() < plateau_mm - step_mm else None
+    end = last if last < f.size - 1 and f[last + 1:].min() < plateau_mm - step_mm else None
     return start, end
+
+
+def _y_extreme(profile: TaggedProfile, depths_mm: tuple[float, float], fallback: float,
+               pick) -> float:
+    """Along-seam extreme of a profile's cross-section between top and root, mm.
+
+    An oblique laser plane cuts the top surface and the root at different Y;
+    a profile shows the whole groove only when both lie on the specimen, so
+    the end face lies between the extreme Y of the last full profile and of
+    the next one.
+    """
+    if profile.sensor_in_ref is None or not all(math.isfinite(z) for z in depths_mm):
+        return fallback
+    ys = [cross_section_point(0.0, z, profile.sensor_in_ref)[1] for z in depths_mm]
+    if not all(math.isfinite(v) for v in ys):
+        return fallback
+    return float(pick(ys))
 
 
 def _line_y(profile: TaggedProfile, depth_mm: float, inv_reference: Pose) -> float:
@@ -311,25 +339,6 @@ def _line_y(profile: TaggedProfile, depth_mm: float, inv_reference: Pose) -> flo
         if math.isfinite(y):
             return float(y)
     return float(inv_reference.transform_points(profile.line_point_mm)[0, 1])
-
-
-def _y_extreme(profile: TaggedProfile, groove: TaggedProfile, fallback: float, pick) -> float:
-    """Along-seam extreme of a profile's cross-section between top and root, mm.
-
-    An oblique laser plane cuts the top surface and the root at different Y;
-    a profile shows the whole groove only when both lie on the specimen, so a
-    step in bevel height marks the specimen's end face by the plane's extreme
-    Y. ``groove`` (a profile with a groove) gives the depths of top and root.
-    """
-    f = groove.features
-    if profile.sensor_in_ref is None or not f.valid:
-        return fallback
-    depth = f.thickness_mm if math.isfinite(f.thickness_mm) else f.bevel_height_mm
-    ys = [cross_section_point(0.0, z, profile.sensor_in_ref)[1]
-          for z in (f.seam_z_mm, f.seam_z_mm - depth)]
-    if not all(math.isfinite(v) for v in ys):
-        return fallback
-    return float(pick(ys))
 
 
 def tilt_about_y_deg(features: ProfileFeatures, tcp_pose: Pose, hand_laser: Pose,
@@ -376,33 +385,40 @@ def evaluate_scan(profiles: Sequence[TaggedProfile], reference: Pose,
     starts, ends = [], []
     start_found = end_found = True
     inv = reference.inverse()
-    valid_z = [p.features.seam_z_mm for p in profiles if p.features.valid]
-    common_z = float(np.median(valid_z)) if valid_z else math.nan
+    valid = [p for p in profiles if p.features.valid]
+    # the typical cross-section: depth of the top surface and bevel height
+    plateau = float(np.median([p.features.bevel_height_mm for p in valid])) if valid else 0.0
+    root_z = float(np.median([p.features.seam_z_mm for p in valid])) if valid else math.nan
+    depth = np.array([p.features.thickness_mm if math.isfinite(p.features.thickness_mm)
+                      else p.features.bevel_height_mm for p in valid])
+    top_z = root_z - float(np.median(depth)) if valid else math.nan
+    mid_z = top_z + 0.5 * plateau
     for direction in sorted({p.direction for p in profiles}):
         seq = [p for p in profiles if p.direction == direction]
         # along-seam coordinate of each profile in the reference frame, all at the
         # same depth (an oblique laser plane meets a deeper table further along)
-        y = np.array([_line_y(p, common_z, inv) for p in seq])
+        y = np.array([_line_y(p, mid_z, inv) for p in seq])
         order = np.argsort(y, kind='stable')
         seq = [seq[i] for i in order]
         y = y[order]
         bevel = np.array([p.features.bevel_height_mm if p.features.valid else 0.0 for p in seq])
         bevel = np.nan_to_num(bevel, nan=0.0)
-        i0, i1 = _step_indices(bevel, step_mm)
+        i0, i1 = _edges(bevel, plateau, step_mm)
         start_found &= i0 is not None
         end_found &= i1 is not None
         lo = i0 if i0 is not None else 0
         hi = i1 if i1 is not None else len(seq) - 1
         if hi < lo:
             continue
+        depths = (root_z, top_z)
         if i0 is not None:
-            starts.append(0.5 * (_y_extreme(seq[lo - 1], seq[lo], y[lo - 1], min)
-                                 + _y_extreme(seq[lo], seq[lo], y[lo], min)))
+            starts.append(0.5 * (_y_extreme(seq[lo - 1], depths, y[lo - 1], min)
+                                 + _y_extreme(seq[lo], depths, y[lo], min)))
         else:
             starts.append(y[lo])
         if i1 is not None:
-            ends.append(0.5 * (_y_extreme(seq[hi], seq[hi], y[hi], max)
-                               + _y_extreme(seq[hi + 1], seq[hi], y[hi + 1], max)))
+            ends.append(0.5 * (_y_extreme(seq[hi], depths, y[hi], max)
+                               + _y_extreme(seq[hi + 1], depths, y[hi + 1], max)))
         else:
             ends.append(y[hi])
         inside += [p for p in seq[lo:hi + 1] if p.features.valid]
