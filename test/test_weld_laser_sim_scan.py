@@ -1,0 +1,112 @@
+"""scan_seam against the simulated cell: sim_robot + rsi_bridge (RSI UDP, fast mode),
+sim_profiler and laser_profiler as processes, on sim time.
+
+The laser node gets the nominal hand-laser calibration (config/cell/hand_laser.yaml);
+the simulation renders with the true one. The goal frame is the true seam frame of
+joint 1 of the paper's scene (as after a perfect compensation), 20 mm before its start.
+"""
+import math
+import threading
+import time
+
+import numpy as np
+import pytest
+import rclpy
+import yaml
+from rclpy.action import ActionClient
+from rclpy.context import Context
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.node import Node
+
+from conftest import REPO_ROOT, child_env
+from weld_bringup.supervisor import Supervisor
+from weld_core.conversions import msg_to_point, pose_to_msg
+from weld_core.frames import Pose
+from weld_interfaces.action import ScanSeam
+from weld_laser.laser_profiler_node import laser_lead_mm
+from weld_localization.hand_eye import read_hand_eye
+from weld_sim.scene import load_scene
+
+pytestmark = pytest.mark.slow
+
+SCENE = REPO_ROOT / 'config' / 'scenes' / 'paper_three_joints.yaml'
+RSI_CONFIG = str(REPO_ROOT / 'config' / 'rsi' / 'sim' / 'RSI_EthernetConfig_relative.xml')
+HAND_LASER_FILE = str(REPO_ROOT / 'config' / 'cell' / 'hand_laser.yaml')
+TCP_IN_SEAM = Pose.from_kuka(0.0, 0.0, 30.0, 90.0, 80.0, 0.0)
+
+
+def _graph(tmp_path, start: Pose) -> str:
+    graph = {
+        'graph': 'laser_sim',
+        'parameters': {'use_sim_time': True, 'scene_file': str(SCENE), 'seed': -1},
+        'ready': {'topics': ['/clock', '/rsi/tcp_pose'], 'actions': ['/rsi/move_linear',
+                                                                      '/laser/scan_seam']},
+        'nodes': [
+            {'name': 'sim_robot', 'executable': 'sim_robot', 'required': True,
+             'parameters': {'use_sim_time': False, 'fast_mode': True, 'rsi_config': RSI_CONFIG,
+                            'correction_mode': 'relative',
+                            'start_pose': [float(v) for v in start.to_kuka()]}},
+            {'name': 'rsi_bridge', 'executable': 'rsi_bridge', 'required': True,
+             'parameters': {'rsi_config': RSI_CONFIG, 'correction_mode': 'relative'}},
+            {'name': 'sim_profiler', 'executable': 'sim_profiler', 'required': True},
+            {'name': 'laser_profiler', 'executable': 'laser_profiler', 'required': True,
+             'parameters': {'hand_laser_file': HAND_LASER_FILE}},
+        ],
+    }
+    path = tmp_path / 'graph.yaml'
+    path.write_text(yaml.safe_dump(graph, sort_keys=False))
+    return str(path)
+
+
+def _wait(future, timeout_s):
+    end = time.monotonic() + timeout_s
+    while not future.done() and time.monotonic() < end:
+        time.sleep(0.05)
+    assert future.done(), 'timed out'
+    return future.result()
+
+
+def test_scan_seam_on_the_simulated_cell(tmp_path, ros_domain_id):
+    scene = load_scene(SCENE)
+    joint = scene.joint(1)
+    frame = joint.seam_pose @ Pose(np.array([0.0, -20.0, 0.0]))
+    nominal = read_hand_eye(HAND_LASER_FILE)
+    lead = laser_lead_mm(TCP_IN_SEAM, nominal)
+    start = frame @ Pose(np.array([0.0, -lead, 0.0])) @ TCP_IN_SEAM
+    context = Context()
+    rclpy.init(context=context, domain_id=ros_domain_id)
+    node = Node('laser_sim_test', context=context)
+    executor = MultiThreadedExecutor(num_threads=4, context=context)
+    executor.add_node(node)
+    thread = threading.Thread(target=executor.spin, daemon=True)
+    thread.start()
+    supervisor = Supervisor(_graph(tmp_path, start), log_dir=tmp_path / 'logs', output=None,
+                            env=child_env())
+    try:
+        with supervisor:
+            supervisor.wait_until_ready(timeout_s=90)
+            client = ActionClient(node, ScanSeam, '/laser/scan_seam')
+            assert client.wait_for_server(timeout_sec=30)
+            goal = ScanSeam.Goal(joint_sequence=1, seam_frame=pose_to_msg(frame),
+                                 scan_length=0.34, speed=0.02, profile_spacing=0.001)
+            handle = _wait(client.send_goal_async(goal), 30)
+            assert handle.accepted
+            result = _wait(handle.get_result_async(), 600).result
+    finally:
+        executor.shutdown()
+        rclpy.try_shutdown(context=context)
+    assert result.success, result.message
+    g = joint.groove
+    f = result.features
+    print(result.message)
+    assert f.thickness.value * 1e3 == pytest.approx(g.thickness_mm, abs=0.2)
+    assert math.degrees(f.groove_angle.value) == pytest.approx(g.groove_angle_deg, abs=0.3)
+    assert f.root_gap.value * 1e3 == pytest.approx(g.root_gap_mm, abs=0.2)
+    assert f.root_face.value * 1e3 == pytest.approx(g.root_face_mm, abs=0.2)
+    assert f.length * 1e3 == pytest.approx(g.length_mm, abs=1.5)
+    inv = joint.seam_pose.inverse()
+    # the nominal hand-laser calibration is off by ~0.3 mm / 0.1 deg
+    assert np.abs(inv.transform_points(msg_to_point(f.start_point))[0]).max() < 1.5
+    assert np.abs(inv.transform_points(msg_to_point(f.end_point))[0]
+                  - [0.0, g.length_mm, 0.0]).max() < 1.5
+    assert f.thickness.samples > 200
