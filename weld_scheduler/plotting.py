@@ -47,11 +47,35 @@ def draw_cross_section(schedule: Schedule, path: str | Path, title: str = '') ->
     Returns:
         The path written.
     """
+    fig, ax = plt.subplots(figsize=(8, 5), dpi=120)
+    plot_cross_section(ax, schedule, title)
+    fig.tight_layout()
+    path = Path(path)
+    tmp = path.with_name(f'.{path.name}.tmp')
+    try:
+        fig.savefig(tmp, format='png')
+        os.replace(tmp, path)
+    finally:
+        plt.close(fig)
+        if tmp.exists():
+            tmp.unlink()
+    return path
+
+
+def plot_cross_section(ax, schedule: Schedule, title: str = '') -> None:
+    """Draw the groove, the planned beads per layer and the torch directions on an Axes.
+
+    Coordinates are the seam frame's x and z, mm (see :func:`draw_cross_section`).
+
+    Args:
+        ax: A matplotlib Axes.
+        schedule: The schedule to draw.
+        title: Axes title (default: procedure, passes, layers, cost).
+    """
     groove = schedule.groove
     t, face, gap = groove.thickness_mm, groove.root_face_mm, groove.root_gap_mm
     top_half = float(groove.wall_x_mm(t, +1))
     plate = top_half + 6.0
-    fig, ax = plt.subplots(figsize=(8, 5), dpi=120)
     for side in (-1, 1):
         outline = [(side * plate, 0.0), (side * gap / 2, 0.0), (side * gap / 2, face),
                    (float(groove.wall_x_mm(t, side)), t), (side * plate, t)]
@@ -97,14 +121,3 @@ def draw_cross_section(schedule: Schedule, path: str | Path, title: str = '') ->
     c = schedule.cost
     ax.set_title(title or f'{schedule.procedure_name}: {len(schedule.passes)} passes, '
                  f'{len(schedule.layers)} layers, C={c.total:.3f}', fontsize=10)
-    fig.tight_layout()
-    path = Path(path)
-    tmp = path.with_name(f'.{path.name}.tmp')
-    try:
-        fig.savefig(tmp, format='png')
-        os.replace(tmp, path)
-    finally:
-        plt.close(fig)
-        if tmp.exists():
-            tmp.unlink()
-    return path
