@@ -3,7 +3,8 @@
 The controller side runs here (the RSI logic of weld_sim.rsi_robot on a 4 ms
 wall-clock schedule, timing each reply); the bridge runs as its own process
 (the real ``rsi_bridge`` node, publishing /rsi/tcp_pose every cycle). The
-floor is a bare Python UDP echo process measured the same way in the same run.
+floor is a bare Python UDP echo process measured the same way in the same run,
+alternating with the bridge in 5 s chunks so that both see the same load.
 Both are measured idle and with the other core loaded by a busy-loop process.
 
 Reported per run: p50, p99, p99.9, max (ms), replies later than 4 ms, late
@@ -63,7 +64,7 @@ def measure(port: int, duration_s: float, echo: bool) -> dict:
     latencies = []
     late = timeouts = late_in_row = 0
     # Warm-up: let the bridge lock on and discovery settle.
-    warmup_end = time.monotonic() + 2.0
+    warmup_end = time.monotonic() + 0.5
     next_send = time.monotonic()
     end = warmup_end + duration_s
     while True:
@@ -106,6 +107,7 @@ def measure(port: int, duration_s: float, echo: bool) -> dict:
     sock.close()
     lat_ms = np.array(latencies) * 1e3
     return {
+        '_latencies_ms': lat_ms,
         'load_average_1min_at_end': round(os.getloadavg()[0], 2),
         'cycles': int(len(latencies) + late),
         'p50_ms': round(float(np.percentile(lat_ms, 50)), 4),
@@ -127,7 +129,24 @@ def start_bridge(port: int) -> subprocess.Popen:
         cwd=str(REPO), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
-def run(duration_s: float) -> dict:
+def merge(chunks: list[dict]) -> dict:
+    """Combine chunk statistics (raw latencies are kept in each chunk)."""
+    lat = np.concatenate([c.pop('_latencies_ms') for c in chunks])
+    return {
+        'cycles': int(sum(c['cycles'] for c in chunks)),
+        'p50_ms': round(float(np.percentile(lat, 50)), 4),
+        'p99_ms': round(float(np.percentile(lat, 99)), 4),
+        'p99_9_ms': round(float(np.percentile(lat, 99.9)), 4),
+        'max_ms': round(float(lat.max()), 4),
+        'replies_over_4ms': int(np.sum(lat > 4.0)),
+        'late_cycles': int(sum(c['late_cycles'] for c in chunks)),
+        'rsi_timeouts': int(sum(c['rsi_timeouts'] for c in chunks)),
+        'load_average_1min': [c['load_average_1min_at_end'] for c in chunks],
+    }
+
+
+def run(duration_s: float, chunk_s: float = 5.0) -> dict:
+    """Floor and bridge alternate in chunks, so both see the same machine load."""
     echo = subprocess.Popen([sys.executable, '-c', ECHO], stdout=subprocess.PIPE, text=True)
     echo_port = int(echo.stdout.readline())
     bridge_port = free_port()
@@ -140,13 +159,16 @@ def run(duration_s: float) -> dict:
             if load == 'loaded':
                 burner = subprocess.Popen([sys.executable, '-c', 'while True: pass'])
                 time.sleep(0.5)
+            floor_chunks, bridge_chunks = [], []
             try:
-                floor = measure(echo_port, duration_s, echo=True)
-                measured = measure(bridge_port, duration_s, echo=False)
+                for _ in range(max(1, round(duration_s / chunk_s))):
+                    floor_chunks.append(measure(echo_port, chunk_s, echo=True))
+                    bridge_chunks.append(measure(bridge_port, chunk_s, echo=False))
             finally:
                 if burner is not None:
                     burner.kill()
                     burner.wait()
+            floor, measured = merge(floor_chunks), merge(bridge_chunks)
             results[load] = {'udp_echo_floor': floor, 'rsi_bridge': measured,
                              'p99_ratio_to_floor': round(measured['p99_ms'] / floor['p99_ms'], 3)}
     finally:

@@ -37,7 +37,7 @@ from scipy.spatial.transform import Rotation
 from weld_core.frames import rotation_angle_deg
 from weld_rsi_bridge.errors import MalformedDatagram, MoveRejected
 from weld_rsi_bridge.protocol import (CARTESIAN_AXES, Datagram, RsiConfig, correction_between,
-                                      frame_to_rp, rp_to_frame, sen_format)
+                                      frame_to_rp, sen_format)
 from weld_rsi_bridge.safety import SafetyLimits, check_move, step_violation
 from weld_rsi_bridge.trajectory import LinearMove, WeaveSpec
 
@@ -177,12 +177,12 @@ class RsiController:
             MoveRejected: No robot connection yet, RSI stopped, or a limit broken.
         """
         snap = self.snapshot
-        nominal = self._nominal_frame
+        nominal = self._nominal                 # (rotation, position), replaced as one tuple
         if nominal is None:
             raise MoveRejected('no robot datagram received yet: the start pose is unknown')
         if snap.stopped:
             raise MoveRejected('RSI stop is active: reset it first')
-        start_r, start_p = frame_to_rp(nominal)
+        start_r, start_p = nominal[0].copy(), nominal[1].copy()
         move = LinearMove(start_r, start_p, target_rotation, target_position_mm, speed_mm_s,
                           acceleration_mm_s2, self.cycle_s, self.rotation_speed_deg_s, weave)
         check_move(self.limits, move)
@@ -199,12 +199,13 @@ class RsiController:
         self._cmd_p = np.zeros(3)
         self._nom_r = np.eye(3)
         self._nom_p = np.zeros(3)
-        self._nominal_frame: tuple[float, ...] | None = None
+        self._nominal: tuple[np.ndarray, np.ndarray] | None = None
         self._target_corr_r = np.eye(3)
         self._target_corr_p = np.zeros(3)
         self._corr_r = np.eye(3)
         self._corr_p = np.zeros(3)
         self._corr_pending = False
+        self._corr_nonzero = False
         self._start_key: tuple[float, ...] | None = None
         self._start_r = np.eye(3)
         self._start_p = np.zeros(3)
@@ -267,6 +268,7 @@ class RsiController:
                     self._target_corr_p = self._target_corr_p - self._corr_p
                     self._corr_r = np.eye(3)
                     self._corr_p = np.zeros(3)
+                    self._corr_nonzero = self._corr_pending
             elif kind == 'gap':
                 self._gap = True
 
@@ -377,6 +379,7 @@ class RsiController:
                 path_r, path_p, weave = self._nom_r, self._nom_p, None
             if self._corr_pending:
                 self._slew_correction()
+                self._corr_nonzero = True
             want_r = self._corr_r @ path_r
             want_p = path_p + self._corr_p
             if weave is not None:
@@ -394,7 +397,7 @@ class RsiController:
             if handle.move.done:
                 self._finishing = handle     # completed on the next datagram, from measured RIst
                 self._handle = None
-        self._nominal_frame = rp_to_frame(self._nom_r, self._nom_p)
+        self._nominal = (self._nom_r, self._nom_p)
 
         if self.mode == 'absolute':
             if rsol is not None and rsol != self._start_key:
@@ -455,14 +458,16 @@ class RsiController:
 
     def _snapshot(self, datagram: Datagram, measured: tuple[float, ...]) -> ControllerSnapshot:
         delay = datagram.values.get('Delay.D')
-        rotvec = Rotation.from_matrix(self._corr_r).as_rotvec() if self._corr_pending or \
-            not np.array_equal(self._corr_r, np.eye(3)) else np.zeros(3)
+        if self._corr_nonzero:
+            correction_mm = tuple(self._corr_p.tolist())
+            correction_rotvec_deg = tuple(np.degrees(Rotation.from_matrix(self._corr_r).as_rotvec()).tolist())
+        else:
+            correction_mm = correction_rotvec_deg = (0.0, 0.0, 0.0)
         return ControllerSnapshot(
             ipoc=datagram.ipoc, robot_delay=int(delay) if isinstance(delay, float) else 0,
             measured_frame=measured, commanded_frame=None,
             moving=self._handle is not None or self._finishing is not None,
-            stopped=self._stopped,
-            correction_mm=tuple(float(v) for v in self._corr_p),
-            correction_rotvec_deg=tuple(float(v) for v in np.degrees(rotvec)),
+            stopped=self._stopped, correction_mm=correction_mm,
+            correction_rotvec_deg=correction_rotvec_deg,
             fault=self._fault, cycles=self._cycles, duplicates=self._duplicates,
             resyncs=self._resyncs, rejected_corrections=self._rejected)

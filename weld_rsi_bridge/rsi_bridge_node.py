@@ -14,6 +14,7 @@ Interfaces:
 
 from __future__ import annotations
 
+import gc
 import math
 import sys
 from pathlib import Path
@@ -115,6 +116,10 @@ class RsiBridgeNode(Node):
         self.create_timer(1.0 / self.get_parameter('state_rate_hz').value, self._publish_state,
                           callback_group=group, clock=steady)
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        # Everything allocated so far is permanent: keep it out of the cyclic GC's
+        # full collections, whose pauses would land on RSI replies.
+        gc.collect()
+        gc.freeze()
         self.server.start()
         self.get_logger().info(
             f'RSI bridge on UDP port {self.server.port} ({config_path}, {self._mode}, '

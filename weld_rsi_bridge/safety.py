@@ -17,7 +17,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from weld_core.frames import rotation_angle_deg
 from weld_rsi_bridge.errors import MoveRejected
 from weld_rsi_bridge.trajectory import LinearMove
 
@@ -111,7 +110,7 @@ def check_move(limits: SafetyLimits, move: LinearMove) -> None:
 
 def step_violation(limits: SafetyLimits, from_rotation: np.ndarray, from_position_mm: np.ndarray,
                    to_rotation: np.ndarray, to_position_mm: np.ndarray) -> str | None:
-    """Check one commanded cycle step.
+    """Check one commanded cycle step (runs every RSI cycle: plain float arithmetic).
 
     Args:
         limits: The limits.
@@ -123,14 +122,18 @@ def step_violation(limits: SafetyLimits, from_rotation: np.ndarray, from_positio
     Returns:
         None when the step is allowed, else the reason.
     """
-    if not limits.in_workspace(to_position_mm):
-        return (f'commanded position {np.round(to_position_mm, 3).tolist()} mm leaves the '
-                'workspace box')
-    translation = float(np.linalg.norm(np.asarray(to_position_mm) - from_position_mm))
+    x, y, z = to_position_mm.tolist()
+    lo, hi = limits.workspace_min_mm, limits.workspace_max_mm
+    if not (lo[0] <= x <= hi[0] and lo[1] <= y <= hi[1] and lo[2] <= z <= hi[2]):
+        return f'commanded position {[round(x, 3), round(y, 3), round(z, 3)]} mm leaves the workspace box'
+    fx, fy, fz = from_position_mm.tolist()
+    translation = math.sqrt((x - fx) ** 2 + (y - fy) ** 2 + (z - fz) ** 2)
     if translation > limits.max_step_translation_mm:
         return (f'step of {translation:.4f} mm in one cycle exceeds the limit '
                 f'{limits.max_step_translation_mm:.4f} mm')
-    rotation = rotation_angle_deg(from_rotation.T @ to_rotation)
+    # Geodesic angle as rotation_angle_deg(from.T @ to): trace(from.T @ to) = sum(from * to).
+    cos_angle = (float(np.vdot(from_rotation, to_rotation)) - 1.0) * 0.5
+    rotation = math.degrees(math.acos(max(-1.0, min(1.0, cos_angle))))
     if rotation > limits.max_step_rotation_deg:
         return (f'rotation of {rotation:.4f} deg in one cycle exceeds the limit '
                 f'{limits.max_step_rotation_deg:.4f} deg')

@@ -29,7 +29,7 @@ from weld_rsi_bridge.protocol import RsiConfig, parse_datagram
 from weld_rsi_bridge.safety import Watchdog
 
 # Python hands the GIL over every 5 ms by default: a busy ROS thread could then
-# hold the RSI thread past a 4 ms cycle. The bridge process uses 0.5 ms.
+# hold the RSI thread past a 4 ms cycle. The bridge process uses 0.1 ms.
 SWITCH_INTERVAL_S = 0.0001
 _BRIDGE_ELEMENTS = ('RIst', 'RSol', 'Delay')
 
