@@ -44,7 +44,7 @@ class FakeCell(Node):
         super().__init__('fake_cell', context=context)
         group = ReentrantCallbackGroup()
         self.pose = start
-        self.t = 1000.0
+        self.t = time.time()   # stamps run ahead of the wall clock, as sim time may
         self.model = ProfilerModel(SCENE)
         self.rng = np.random.default_rng(11)
         self.pose_pub = self.create_publisher(PoseStamped, '/rsi/tcp_pose', STATE_QOS)

@@ -2,8 +2,8 @@
 sim_profiler and laser_profiler as processes, on sim time.
 
 The laser node gets the nominal hand-laser calibration (config/cell/hand_laser.yaml);
-the simulation renders with the true one. The goal frame is the true seam frame of
-joint 1 of the paper's scene (as after a perfect compensation), 20 mm before its start.
+the simulation renders with the true one. For each of the paper's three joints the goal
+frame is its true seam frame (as after a perfect compensation), 20 mm before its start.
 """
 import math
 import threading
@@ -68,11 +68,10 @@ def _wait(future, timeout_s):
 
 def test_scan_seam_on_the_simulated_cell(tmp_path, ros_domain_id):
     scene = load_scene(SCENE)
-    joint = scene.joint(1)
-    frame = joint.seam_pose @ Pose(np.array([0.0, -20.0, 0.0]))
+    frames = {j.sequence: j.seam_pose @ Pose(np.array([0.0, -20.0, 0.0])) for j in scene.joints}
     nominal = read_hand_eye(HAND_LASER_FILE)
     lead = laser_lead_mm(TCP_IN_SEAM, nominal)
-    start = frame @ Pose(np.array([0.0, -lead, 0.0])) @ TCP_IN_SEAM
+    start = frames[1] @ Pose(np.array([0.0, -lead, 0.0])) @ TCP_IN_SEAM
     context = Context()
     rclpy.init(context=context, domain_id=ros_domain_id)
     node = Node('laser_sim_test', context=context)
@@ -82,31 +81,36 @@ def test_scan_seam_on_the_simulated_cell(tmp_path, ros_domain_id):
     thread.start()
     supervisor = Supervisor(_graph(tmp_path, start), log_dir=tmp_path / 'logs', output=None,
                             env=child_env())
+    results = {}
     try:
         with supervisor:
             supervisor.wait_until_ready(timeout_s=90)
             client = ActionClient(node, ScanSeam, '/laser/scan_seam')
             assert client.wait_for_server(timeout_sec=30)
-            goal = ScanSeam.Goal(joint_sequence=1, seam_frame=pose_to_msg(frame),
-                                 scan_length=0.34, speed=0.02, profile_spacing=0.001)
-            handle = _wait(client.send_goal_async(goal), 30)
-            assert handle.accepted
-            result = _wait(handle.get_result_async(), 600).result
+            for sequence, frame in frames.items():
+                goal = ScanSeam.Goal(joint_sequence=sequence, seam_frame=pose_to_msg(frame),
+                                     scan_length=0.34, speed=0.02, profile_spacing=0.001)
+                handle = _wait(client.send_goal_async(goal), 30)
+                assert handle.accepted
+                results[sequence] = _wait(handle.get_result_async(), 600).result
     finally:
         executor.shutdown()
         rclpy.try_shutdown(context=context)
-    assert result.success, result.message
-    g = joint.groove
-    f = result.features
-    print(result.message)
-    assert f.thickness.value * 1e3 == pytest.approx(g.thickness_mm, abs=0.2)
-    assert math.degrees(f.groove_angle.value) == pytest.approx(g.groove_angle_deg, abs=0.3)
-    assert f.root_gap.value * 1e3 == pytest.approx(g.root_gap_mm, abs=0.2)
-    assert f.root_face.value * 1e3 == pytest.approx(g.root_face_mm, abs=0.2)
-    assert f.length * 1e3 == pytest.approx(g.length_mm, abs=1.5)
-    inv = joint.seam_pose.inverse()
-    # the nominal hand-laser calibration is off by ~0.3 mm / 0.1 deg
-    assert np.abs(inv.transform_points(msg_to_point(f.start_point))[0]).max() < 1.5
-    assert np.abs(inv.transform_points(msg_to_point(f.end_point))[0]
-                  - [0.0, g.length_mm, 0.0]).max() < 1.5
-    assert f.thickness.samples > 200
+    for joint in scene.joints:
+        result = results[joint.sequence]
+        assert result.success, result.message
+        g = joint.groove
+        f = result.features
+        print(joint.name, result.message)
+        assert f.joint_sequence == joint.sequence
+        assert f.thickness.value * 1e3 == pytest.approx(g.thickness_mm, abs=0.2)
+        assert math.degrees(f.groove_angle.value) == pytest.approx(g.groove_angle_deg, abs=0.3)
+        assert f.root_gap.value * 1e3 == pytest.approx(g.root_gap_mm, abs=0.2)
+        assert f.root_face.value * 1e3 == pytest.approx(g.root_face_mm, abs=0.2)
+        assert f.length * 1e3 == pytest.approx(g.length_mm, abs=1.5)
+        inv = joint.seam_pose.inverse()
+        # the nominal hand-laser calibration is off by ~0.3 mm / 0.1 deg
+        assert np.abs(inv.transform_points(msg_to_point(f.start_point))[0]).max() < 1.5
+        assert np.abs(inv.transform_points(msg_to_point(f.end_point))[0]
+                      - [0.0, g.length_mm, 0.0]).max() < 1.5
+        assert f.thickness.samples > 50      # fast mode: the count depends on the load

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 from pathlib import Path as FilePath
 
 import numpy as np
@@ -75,6 +76,7 @@ class LaserProfilerNode(Node):
         self._recording: list[TaggedProfile] | None = None
         self._reference: Pose | None = None
         self.last_scan: list[TaggedProfile] = []
+        self._last_profile_stamp_s = -math.inf
         self._direction = 1
         self._profile_count = 0
         self._params = self._extraction_params()
@@ -240,10 +242,10 @@ class LaserProfilerNode(Node):
                     nominal = features.seam_z_mm if features.valid else _nominal_z(z)
                     tagged = tag_profile(stamp, features, pose, self._hand_laser, nominal,
                                          direction)
-            if recording and tagged is not None:
-                with self._lock:
-                    if self._recording is not None:
-                        self._recording.append(tagged)
+            with self._lock:
+                self._last_profile_stamp_s = max(self._last_profile_stamp_s, stamp)
+                if recording and tagged is not None and self._recording is not None:
+                    self._recording.append(tagged)
             self._feature_pub.publish(profile_to_msg(tagged, features, msg_stamp))
 
     # --- action ------------------------------------------------------------------
@@ -316,6 +318,8 @@ class LaserProfilerNode(Node):
                     self._direction = direction
                 self._move_to(goal_handle, target, speed_mm_s, base_distance_mm=travelled,
                               leg_mm=length_mm)
+                # profiles of the leg's last millimetres may still be on their way
+                self._wait_for_profiles_until(self.get_clock().now().nanoseconds * 1e-9)
                 travelled += length_mm
             # profiles stamped before the last pose still wait for a later pose
             self._wait_for_pending()
@@ -331,6 +335,18 @@ class LaserProfilerNode(Node):
         evaluation = evaluate_scan(tagged, seam_frame, self._hand_laser,
                                    self.get_parameter('step_mm').value)
         return seam_frame, tagged, evaluation
+
+    def _wait_for_profiles_until(self, stamp_s: float, timeout_s: float = 3.0) -> None:
+        """Wait (wall time) until a profile stamped at or after ``stamp_s`` was processed."""
+        waiter = threading.Event()
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            with self._lock:
+                if self._last_profile_stamp_s >= stamp_s:
+                    return
+            waiter.wait(0.02)
+        self.get_logger().warning(f'no profile stamped after {stamp_s:.3f} s within '
+                                  f'{timeout_s:.0f} s: the end of the leg may be missing')
 
     def _wait_for_pending(self, timeout_s: float = 1.0) -> None:
         done = threading.Event()
