@@ -99,6 +99,7 @@ def _lerp(a: Pose, b: Pose, f: float) -> Pose:
 @pytest.fixture
 def graph(ros_context):
     laser = LaserProfilerNode(context=ros_context, parameter_overrides=[
+        Parameter('hand_laser_file', value=''),
         Parameter('hand_laser_xyz_mm', value=[float(v) for v in HAND_LASER.position_mm]),
         Parameter('hand_laser_quat_xyzw', value=[float(v) for v in HAND_LASER.quaternion_xyzw]),
         Parameter('max_scan_speed_mm_s', value=200.0),
@@ -187,3 +188,18 @@ def test_bad_goal_is_rejected_and_robot_failure_is_reported(graph):
     result, _ = _scan(client_node, goal)
     assert result is not None and not result.success
     assert 'valid profiles' in result.message
+
+
+def test_bad_hand_laser_file_is_a_clear_start_error(tmp_path, ros_domain_id):
+    import subprocess
+    import sys
+
+    from conftest import child_env
+    bad = tmp_path / 'hand_laser.yaml'
+    bad.write_text('translation_mm: [1, 2]\n')
+    proc = subprocess.run(
+        [sys.executable, '-c', 'from weld_laser.laser_profiler_node import main; main()',
+         '--ros-args', '-p', f'hand_laser_file:={bad}'],
+        env=child_env(), capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert 'hand_laser_file' in proc.stderr and 'Traceback' not in proc.stderr

@@ -28,6 +28,7 @@ import time
 from pathlib import Path as FilePath
 
 import numpy as np
+import rclpy.logging
 import yaml
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
@@ -96,10 +97,13 @@ class LaserProfilerNode(Node):
     # --- parameters --------------------------------------------------------------
     def _declare_parameters(self) -> None:
         d = self.declare_parameter
-        d('hand_laser_file', '', ParameterDescriptor(
-            description='YAML with the tcp -> scancontrol transform (translation_mm, '
-                        'rotation_xyzw or kuka_abc_deg); empty: use hand_laser_xyz_mm/quat.',
-            read_only=True))
+        default_file = _config_dir() / 'cell' / 'hand_laser.yaml'
+        d('hand_laser_file', str(default_file) if default_file.is_file() else '',
+          ParameterDescriptor(
+              description='YAML with the tcp -> scancontrol transform (translation_mm, '
+                          'rotation_xyzw or kuka_abc_deg), default config/cell/hand_laser.yaml; '
+                          'empty: use hand_laser_xyz_mm and hand_laser_quat_xyzw.',
+              read_only=True))
         d('hand_laser_xyz_mm', [-250.0, 0.0, 30.0], ParameterDescriptor(
             description='scancontrol origin in the tcp frame, mm (when no file).',
             read_only=True))
@@ -410,6 +414,15 @@ def _seconds_to_time(seconds: float):
     return seconds_to_stamp(seconds)
 
 
+def _config_dir() -> FilePath:
+    """The project's config/ folder (source tree), else the installed share folder."""
+    here = FilePath(__file__).resolve().parents[1] / 'config'
+    if here.is_dir():
+        return here
+    import sys
+    return FilePath(sys.prefix) / 'share' / 'weld_automation' / 'config'
+
+
 def _nominal_z(z_mm: np.ndarray) -> float:
     """Typical distance of an invalid profile (for its laser-line point), mm."""
     finite = z_mm[np.isfinite(z_mm)]
@@ -445,8 +458,18 @@ def _thin(tagged: list[TaggedProfile], spacing_mm: float, frame: Pose) -> list[T
 
 
 def main(args: list[str] | None = None) -> None:
-    """Entry point of the ``laser_profiler`` console script."""
-    run_node(LaserProfilerNode, args, multi_threaded=True)
+    """Entry point of the ``laser_profiler`` console script.
+
+    A bad hand-laser file is a user error: logged, exit code 2, no traceback.
+    """
+    def factory() -> LaserProfilerNode:
+        try:
+            return LaserProfilerNode()
+        except WeldError as exc:
+            rclpy.logging.get_logger('laser_profiler').fatal(f'cannot start: {exc}')
+            raise SystemExit(2) from None
+
+    run_node(factory, args, multi_threaded=True)
 
 
 if __name__ == '__main__':
