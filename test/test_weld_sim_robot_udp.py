@@ -34,16 +34,21 @@ def sen(ipoc: int, x=0.0, y=0.0, z=0.0, a=0.0, b=0.0, c=0.0, stop=0, sentype='Im
 
 
 class Pc:
-    """A PC that receives <Rob> and answers by hand, with a real-time controller."""
+    """A PC that receives <Rob> and answers by hand.
 
-    def __init__(self, mode: str, timeout_cycles: int = 100, limits=None):
+    The controller runs in fast mode with a 0.3 s reply window, so that a test
+    thread on a loaded machine always answers in time (a real-time controller
+    would count a reply after 4 ms late); ``fast=False`` for the real-time one.
+    """
+
+    def __init__(self, mode: str, timeout_cycles: int = 100, limits=None, fast: bool = True):
         self.socket = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.socket.bind(('127.0.0.1', 0))
         self.socket.settimeout(2.0)
         self.robot = RsiRobot(config(mode), START, mode, timeout_cycles=timeout_cycles,
                               limits=limits)
-        self.loop = RsiRobotLoop(self.robot, self.socket.getsockname(),
-                                 bind_address=('127.0.0.1', 0))
+        self.loop = RsiRobotLoop(self.robot, self.socket.getsockname(), fast_mode=fast,
+                                 fast_reply_timeout_s=0.3, bind_address=('127.0.0.1', 0))
         self.loop.start()
 
     def receive(self) -> tuple[bytes, object]:
@@ -66,6 +71,13 @@ def pc_relative():
     pc.close()
 
 
+@pytest.fixture
+def pc_realtime():
+    pc = Pc('relative', fast=False)
+    yield pc
+    pc.close()
+
+
 def frame(datagram) -> np.ndarray:
     return np.array(datagram.numbers('RIst', ('X', 'Y', 'Z', 'A', 'B', 'C')))
 
@@ -82,10 +94,10 @@ def test_exact_rob_xml(pc_relative):
     assert '" />' not in text
 
 
-def test_ipoc_advances_by_the_cycle_and_sends_unanswered(pc_relative):
-    ipocs = [pc_relative.receive()[1].ipoc for _ in range(5)]      # never answered
+def test_ipoc_advances_by_the_cycle_and_sends_unanswered(pc_realtime):
+    ipocs = [pc_realtime.receive()[1].ipoc for _ in range(5)]      # never answered
     assert np.all(np.diff(ipocs) == 4)
-    delays = [int(pc_relative.receive()[1].values['Delay.D']) for _ in range(3)]
+    delays = [int(pc_realtime.receive()[1].values['Delay.D']) for _ in range(3)]
     assert delays[0] >= 5 and np.all(np.diff(delays) == 1)
 
 
@@ -138,7 +150,7 @@ def test_stops_after_timeout_late_cycles_in_a_row():
         _, d = pc.receive()
         pc.answer(sen(d.ipoc))
         received = 0
-        pc.socket.settimeout(0.3)
+        pc.socket.settimeout(1.0)
         with pytest.raises(TimeoutError):
             while True:
                 pc.receive()
@@ -162,7 +174,7 @@ def test_correction_limits_stop_rsi_without_motion():
     try:
         _, d = pc.receive()
         pc.answer(sen(d.ipoc, x=0.6))                       # above the per-cycle limit
-        pc.socket.settimeout(0.3)
+        pc.socket.settimeout(1.0)
         with pytest.raises(TimeoutError):
             while True:
                 pc.receive()
@@ -176,7 +188,7 @@ def test_stop_signal_ends_rsi(pc_relative):
     pc = pc_relative
     _, d = pc.receive()
     pc.answer(sen(d.ipoc, stop=1))
-    pc.socket.settimeout(0.3)
+    pc.socket.settimeout(1.0)
     with pytest.raises(TimeoutError):
         while True:
             pc.receive()
