@@ -141,3 +141,63 @@ def test_shutdown_sends_the_stop_signal(bridge):
     reply = exchange(robot, server, rob(1004))
     assert reply.values['Stop'] == 1.0
     assert server.controller.snapshot.stopped
+
+
+def _robot_thread(robot: socket.socket, server: RsiServer, replies: list, stop: list) -> None:
+    ipoc = 2000
+    while not stop:
+        ipoc += 4
+        try:
+            robot.sendto(rob(ipoc), ('127.0.0.1', server.port))
+            replies.append(parse_datagram(robot.recvfrom(4096)[0], 'Sen'))
+        except (TimeoutError, OSError):
+            pass
+        time.sleep(0.004)
+
+
+def test_dying_ros_side_sends_the_stop_signal():
+    """No heartbeat for ros_timeout_s (a hung or dead executor): the loop sends Stop."""
+    controller = RsiController(CONFIG, 'relative', 0.004)
+    server = RsiServer(CONFIG, controller, bind_ip='127.0.0.1', port=0, ros_timeout_s=0.3)
+    robot = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    robot.bind(('127.0.0.1', 0))
+    robot.settimeout(0.5)
+    server.start()
+    replies, stop = [], []
+    import threading
+    thread = threading.Thread(target=_robot_thread, args=(robot, server, replies, stop))
+    thread.start()
+    try:
+        time.sleep(0.1)
+        server.heartbeat()
+        time.sleep(0.1)
+        assert replies and replies[-1].values['Stop'] == 0.0      # alive: no stop
+        time.sleep(0.6)                                          # heartbeat silent > 0.3 s
+        assert replies[-1].values['Stop'] == 1.0
+        assert any('unresponsive' in e for e in server.events)
+    finally:
+        stop.append(True)
+        thread.join()
+        robot.close()
+        server.shutdown(send_stop=False)
+
+
+def test_shutdown_answers_with_stop_before_closing():
+    controller = RsiController(CONFIG, 'relative', 0.004)
+    server = RsiServer(CONFIG, controller, bind_ip='127.0.0.1', port=0, ros_timeout_s=0.0)
+    robot = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    robot.bind(('127.0.0.1', 0))
+    robot.settimeout(0.5)
+    server.start()
+    replies, stop = [], []
+    import threading
+    thread = threading.Thread(target=_robot_thread, args=(robot, server, replies, stop))
+    thread.start()
+    try:
+        time.sleep(0.1)
+        server.shutdown(send_stop=True, linger_s=0.1)
+        assert replies[-1].values['Stop'] == 1.0
+    finally:
+        stop.append(True)
+        thread.join()
+        robot.close()

@@ -15,6 +15,7 @@ import time
 
 import numpy as np
 import pytest
+from action_msgs.msg import GoalStatus
 from geometry_msgs.msg import PoseStamped, Vector3
 from rclpy.action import ActionClient
 from rclpy.executors import MultiThreadedExecutor
@@ -144,6 +145,22 @@ def test_nodes_in_process_fast_mode(ros_context):
         time.sleep(1.0)
         assert np.allclose(sim.robot.position_mm - before, [1.5, 0.0, -0.4], atol=1e-4)
         assert client.state.correction_translation.x == pytest.approx(0.0015, abs=1e-9)
+
+        # Cancel decelerates to a stop short of the target.
+        far = (370.0, 330.0, 160.0, 3.0, 88.0, 0.0)
+        goal = MoveLinear.Goal(target=pose_to_stamped(Pose.from_kuka(*far), 'base',
+                                                      client.get_clock().now().to_msg()),
+                               speed=0.01, acceleration=0.5)
+        goal_handle = wait_for(client.move.send_goal_async(goal))
+        time.sleep(0.3)
+        wait_for(goal_handle.cancel_goal_async())
+        response = wait_for(goal_handle.get_result_async())
+        assert response.status == GoalStatus.STATUS_CANCELED
+        assert response.result.message == 'cancelled'
+        stopped_y = sim.robot.position_mm[1]
+        assert 180.0 < stopped_y < 330.0 - 1.0
+        time.sleep(0.3)
+        assert sim.robot.position_mm[1] == stopped_y               # it stays stopped
 
         # A stalled ROS side (executor blocked for 1 s): replies go on, the robot never times out.
         delay_before = sim.robot.delay
