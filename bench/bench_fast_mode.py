@@ -51,7 +51,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--cycle-ms', type=int, default=4, choices=(4, 12))
     parser.add_argument('--length-mm', type=float, default=200.0)
-    parser.add_argument('--speed-mm-s', type=float, default=5.0)
+    parser.add_argument('--speed-mm-s', type=float, default=2.5)
     parser.add_argument('--with-sensors', action='store_true')
     parser.add_argument('--bridge-sim-time', default='false', choices=('true', 'false'),
                         help='false (default): the bridge stamps from IPOC, no /clock subscription')
