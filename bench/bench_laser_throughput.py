@@ -20,6 +20,10 @@
       measuring scan along the corrected seam frame (both directions, IQR);
       reference path = the corrected frame from the measured start to end.
 
+    Features use profiles every ``--spacing`` mm (paper: 1 mm); start and end
+    use every profile, rendered every 0.1 mm within 4 mm of the ends (the
+    real sensor gives one every 0.05 mm at 100 Hz and 5 mm/s).
+
 Usage::
 
     .venv/bin/python bench/bench_laser_throughput.py [--part a|b|all] [--placements 100]
@@ -99,6 +103,24 @@ def _scan(model, frame: Pose, hand_true: Pose, hand_nominal: Pose, ys, direction
     return tags
 
 
+def _sample_ys(length_mm: float, spacing_mm: float, frame: Pose, true_seam: Pose,
+               seam_length_mm: float, fine_mm: float = 0.1, window_mm: float = 4.0) -> np.ndarray:
+    """Scan positions: every ``spacing_mm``, and every ``fine_mm`` near the true ends.
+
+    The real sensor samples every 0.05 mm (100 Hz at 5 mm/s); rendering that
+    everywhere is slow, and only the profiles near the end faces change the
+    start/end result, so the bench renders densely there only. The algorithm
+    does not see where that is.
+    """
+    ends = frame.inverse().transform_points(true_seam.transform_points(
+        np.array([[0.0, 0.0, 0.0], [0.0, seam_length_mm, 0.0]])))[:, 1]
+    ys = [np.arange(0.0, length_mm, spacing_mm)]
+    for y in ends:
+        ys.append(np.arange(y - window_mm, y + window_mm, fine_mm))
+    all_ys = np.unique(np.round(np.concatenate(ys), 6))
+    return all_ys[(all_ys >= 0.0) & (all_ys <= length_mm)]
+
+
 def _abc_error(true: Pose, est: Pose) -> np.ndarray:
     return np.abs(np.array(matrix_to_kuka_abc(true.rotation.T @ est.rotation)))
 
@@ -149,9 +171,10 @@ def accuracy(placements: int, seed: int, vision_mm: float, vision_deg: float,
         scan_len = g.length_mm + 30.0
         try:
             # before: features from a scan along {W}; path from {W} and the nominal length
-            tags = _scan(model, start_frame, truth_cal.hand_laser, hand_nominal,
-                         np.arange(0.0, scan_len, spacing_mm), 1, rng)
-            before = evaluate_scan(tags, start_frame, hand_nominal)
+            ys = _sample_ys(scan_len, spacing_mm, start_frame, joint.seam_pose, g.length_mm)
+            tags = _scan(model, start_frame, truth_cal.hand_laser, hand_nominal, ys, 1, rng)
+            before = evaluate_scan(tags, start_frame, hand_nominal,
+                                   feature_spacing_mm=spacing_mm)
             before_start = (f0 @ Pose(np.array([0.0, -nominal_back, 0.0]))).position_mm
             before_end = (f0 @ Pose(np.array([0.0, g.length_mm - nominal_back, 0.0]))).position_mm
             paths['before'].append(_frame_error(joint.seam_pose, before_start, before_end, f0,
@@ -163,14 +186,16 @@ def accuracy(placements: int, seed: int, vision_mm: float, vision_deg: float,
             seam = comp.seam_frame
             measure_frame = seam @ Pose(np.array([0.0, -15.0, 0.0]))
             length = comp.seam_length_mm + 30.0
-            tags = _scan(model, measure_frame, truth_cal.hand_laser, hand_nominal,
-                         np.arange(0.0, length, spacing_mm), 1, rng)
-            tags += _scan(model, measure_frame, truth_cal.hand_laser, hand_nominal,
-                          np.arange(length, 0.0, -spacing_mm), -1, rng)
-            after = evaluate_scan(tags, measure_frame, hand_nominal)
+            ys = _sample_ys(length, spacing_mm, measure_frame, joint.seam_pose, g.length_mm)
+            tags = _scan(model, measure_frame, truth_cal.hand_laser, hand_nominal, ys, 1, rng)
+            tags += _scan(model, measure_frame, truth_cal.hand_laser, hand_nominal, ys[::-1],
+                          -1, rng)
+            after = evaluate_scan(tags, measure_frame, hand_nominal,
+                                  feature_spacing_mm=spacing_mm)
             _collect(errors['after'], after, g, g.length_mm)
             paths['after'].append(_frame_error(joint.seam_pose, after.start_point_mm,
                                                after.end_point_mm, seam, g.length_mm))
+            paths['after'][-1]['backing_seen'] = math.isfinite(after.features['thickness'].value)
             if verbose:
                 print(i, g, 'after', {k: round(v[-1], 3) for k, v in errors['after'].items()
                                       if v}, np.round(paths['after'][-1]['start'], 2),
@@ -203,6 +228,10 @@ def accuracy(placements: int, seed: int, vision_mm: float, vision_deg: float,
             'Y_mm': summary(np.concatenate((both[:, 1], both[:, 4]))),
             'Z_mm': summary(np.concatenate((both[:, 2], both[:, 5]))),
             'A_deg': summary(abc[:, 0]), 'B_deg': summary(abc[:, 1]), 'C_deg': summary(abc[:, 2])}
+    seen = [r for r in paths['after'] if r.get('backing_seen')]
+    if seen:
+        path_table['after_backing_seen_Z_mm'] = summary(np.concatenate(
+            ([r['start'][2] for r in seen], [r['end'][2] for r in seen])))
     path_table['paper_table_3_5_max_before'] = PAPER_TABLE_3_5_BEFORE
     return {'placements': placements, 'failed': len(failures), 'failures': failures[:10],
             'seed': seed, 'vision_error': {'translation_mm': vision_mm, 'yaw_deg': vision_deg,

@@ -51,7 +51,7 @@ from weld_laser.conversions import profile_to_msg, scan_to_features_msg, seam_pa
 from weld_laser.profile_features import ExtractionParams, extract_profile_features
 from weld_laser.seam_scan import (PoseBuffer, PoseInterpolationError, SeamScanError,
                                   TaggedProfile, cross_section_profile, evaluate_scan,
-                                  tag_profile)
+                                  tag_profile, thin_profiles)
 
 MM = 1e-3
 
@@ -334,11 +334,12 @@ class LaserProfilerNode(Node):
                 self._recording = None
                 self._reference = None
                 self._direction = 1
-        tagged = _thin(tagged, spacing_mm, seam_frame)
         self.last_scan = tagged     # for diagnostics and tests
+        # start and end from every profile; features and the result's profiles thinned
         evaluation = evaluate_scan(tagged, seam_frame, self._hand_laser,
-                                   self.get_parameter('step_mm').value)
-        return seam_frame, tagged, evaluation
+                                   self.get_parameter('step_mm').value,
+                                   feature_spacing_mm=spacing_mm)
+        return seam_frame, thin_profiles(tagged, spacing_mm, seam_frame), evaluation
 
     def _wait_for_profiles_until(self, stamp_s: float, timeout_s: float = 3.0) -> None:
         """Wait (wall time) until a profile stamped at or after ``stamp_s`` was processed."""
@@ -440,21 +441,6 @@ def laser_lead_mm(tcp_in_seam: Pose, hand_laser: Pose) -> float:
         return 0.0
     point = origin - axis * (origin[2] / axis[2])
     return float(point[1] - tcp_in_seam.position_mm[1])
-
-
-def _thin(tagged: list[TaggedProfile], spacing_mm: float, frame: Pose) -> list[TaggedProfile]:
-    """Keep one profile per ``spacing_mm`` along the seam, per scan direction."""
-    if spacing_mm <= 0.0 or not tagged:
-        return tagged
-    inv = frame.inverse()
-    kept = []
-    last: dict[int, float] = {}
-    for t in tagged:
-        y = float(inv.transform_points(t.line_point_mm)[0, 1])
-        if t.direction not in last or abs(y - last[t.direction]) >= spacing_mm - 1e-6:
-            kept.append(t)
-            last[t.direction] = y
-    return kept
 
 
 def main(args: list[str] | None = None) -> None:

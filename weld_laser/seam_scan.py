@@ -294,19 +294,26 @@ def aggregate_feature(values: np.ndarray, directions: np.ndarray) -> FeatureStat
 
 
 def _edges(bevel_mm: np.ndarray, plateau_mm: float, step_mm: float,
+           thickness_mm: np.ndarray | None = None,
            tolerance_mm: float = 1.0) -> tuple[int | None, int | None]:
     """Indices of the first and last full profile of the specimen in a bevel sequence.
 
-    A profile is on the specimen when its bevel height is within
-    ``tolerance_mm`` of the plateau (the median); an edge exists where the
-    3-tap median-filtered sequence steps from more than ``step_mm`` below
-    the plateau (the paper's 5 mm rule) onto it. Profiles cut partly by an
-    oblique laser plane at an end face are thus not counted as full ones.
+    A profile is on the specimen when its bevel height (and its thickness,
+    where measured) is within ``tolerance_mm`` of the median; an edge exists
+    where the 3-tap median-filtered sequence steps from more than ``step_mm``
+    below the plateau (the paper's 5 mm rule) onto it. Profiles cut partly by
+    an oblique laser plane at an end face (which see the table through the
+    gap, or lose part of a wall) are thus not counted as full ones.
     """
     if plateau_mm <= step_mm or bevel_mm.size < 2:
         return None, None
     f = median_filter(bevel_mm, size=3, mode='nearest') if bevel_mm.size >= 3 else bevel_mm
     on = np.abs(bevel_mm - plateau_mm) < tolerance_mm
+    if thickness_mm is not None and np.isfinite(thickness_mm).any():
+        typical = float(np.median(thickness_mm[on & np.isfinite(thickness_mm)])) \
+            if (on & np.isfinite(thickness_mm)).any() else math.nan
+        if math.isfinite(typical):
+            on &= ~(np.abs(thickness_mm - typical) >= tolerance_mm)   # NaN thickness passes
     if not on.any():
         return None, None
     first, last = int(np.argmax(on)), int(on.size - 1 - np.argmax(on[::-1]))
@@ -359,9 +366,31 @@ def tilt_about_y_deg(features: ProfileFeatures, tcp_pose: Pose, hand_laser: Pose
     return math.degrees(math.atan2(-v[2], v[0]))
 
 
+def thin_profiles(profiles: Sequence[TaggedProfile], spacing_mm: float,
+                  reference: Pose) -> list[TaggedProfile]:
+    """Keep one profile per ``spacing_mm`` along the reference Y, per scan direction.
+
+    Args:
+        profiles: Tagged profiles in the order they were taken.
+        spacing_mm: Distance between kept profiles, mm (<= 0 keeps all).
+        reference: Frame whose Y is the scan direction, base, mm.
+    """
+    if spacing_mm <= 0.0:
+        return list(profiles)
+    inv = reference.inverse()
+    kept: list[TaggedProfile] = []
+    last: dict[int, float] = {}
+    for p in profiles:
+        y = float(inv.transform_points(p.line_point_mm)[0, 1])
+        if p.direction not in last or abs(y - last[p.direction]) >= spacing_mm - 1e-6:
+            kept.append(p)
+            last[p.direction] = y
+    return kept
+
+
 def evaluate_scan(profiles: Sequence[TaggedProfile], reference: Pose,
                   hand_laser: Pose, step_mm: float = 5.0,
-                  min_profiles: int = 5) -> SeamScanResult:
+                  min_profiles: int = 5, feature_spacing_mm: float = 0.0) -> SeamScanResult:
     """Aggregate a scan (one or both directions) into the groove features of the seam.
 
     Args:
@@ -372,6 +401,9 @@ def evaluate_scan(profiles: Sequence[TaggedProfile], reference: Pose,
         hand_laser: ``tHs`` (for the tilt about Y).
         step_mm: Bevel-height step that marks the specimen's start and end, mm.
         min_profiles: Fewest valid profiles inside the specimen.
+        feature_spacing_mm: Profile spacing of the feature statistics (the
+            paper: 1 mm); the start and end use every profile, so their
+            resolution is the sensor's, not this spacing.
 
     Returns:
         The aggregated features, the start/end points, length and seam path.
@@ -403,7 +435,9 @@ def evaluate_scan(profiles: Sequence[TaggedProfile], reference: Pose,
         y = y[order]
         bevel = np.array([p.features.bevel_height_mm if p.features.valid else 0.0 for p in seq])
         bevel = np.nan_to_num(bevel, nan=0.0)
-        i0, i1 = _edges(bevel, plateau, step_mm)
+        thickness = np.array([p.features.thickness_mm if p.features.valid else math.nan
+                              for p in seq])
+        i0, i1 = _edges(bevel, plateau, step_mm, thickness)
         start_found &= i0 is not None
         end_found &= i1 is not None
         lo = i0 if i0 is not None else 0
@@ -421,7 +455,9 @@ def evaluate_scan(profiles: Sequence[TaggedProfile], reference: Pose,
                                + _y_extreme(seq[hi + 1], depths, y[hi + 1], max)))
         else:
             ends.append(y[hi])
-        inside += [p for p in seq[lo:hi + 1] if p.features.valid]
+        inside += [p for p in thin_profiles(seq[lo:hi + 1] if direction > 0 else
+                                            seq[lo:hi + 1][::-1], feature_spacing_mm, reference)
+                   if p.features.valid]
     if len(inside) < min_profiles:
         raise SeamScanError(f'only {len(inside)} valid profiles on the specimen '
                             f'(need {min_profiles})')
