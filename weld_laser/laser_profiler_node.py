@@ -4,7 +4,7 @@ Subscribes:
     ``/scancontrol_pointcloud`` (sensor_msgs/PointCloud2, SENSOR_QOS): profiles.
     ``/rsi/tcp_pose`` (geometry_msgs/PoseStamped, base, STATE_QOS): TCP poses.
 Publishes:
-    ``/laser/profile_features`` (weld_interfaces/GrooveProfile): every profile.
+    ``/laser/profile_features`` (weld_interfaces/GrooveProfile, SENSOR_QOS): every profile.
     ``/laser/seam_path`` (nav_msgs/Path, base, LATCHED_QOS): the last scan's seam.
 Action server:
     ``/laser/scan_seam`` (weld_interfaces/action/ScanSeam): drives the TCP along
@@ -81,7 +81,8 @@ class LaserProfilerNode(Node):
         self._direction = 1
         self._profile_count = 0
         self._params = self._extraction_params()
-        self._feature_pub = self.create_publisher(GrooveProfile, '/laser/profile_features', 10)
+        self._feature_pub = self.create_publisher(GrooveProfile, '/laser/profile_features',
+                                                  SENSOR_QOS)
         self._path_pub = self.create_publisher(Path, '/laser/seam_path', LATCHED_QOS)
         self.create_subscription(PointCloud2, '/scancontrol_pointcloud', self._on_cloud,
                                  SENSOR_QOS, callback_group=self._group)
