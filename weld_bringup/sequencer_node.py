@@ -15,6 +15,7 @@ ends the job.
 
 from __future__ import annotations
 
+import copy
 import math
 import threading
 import time
@@ -404,9 +405,10 @@ class Sequencer(Node):
             if weld_pass.rescan_after and passes:
                 self._set_status(JobState.SCANNING, f'joint {sequence}: re-scanning after '
                                                     f'pass {done}')
-                scan = self._measure(sequence, seam_frame, length_mm, settings)
+                rescan = self._measure(sequence, seam_frame, length_mm, settings)
                 self._set_status(JobState.PLANNING, f'joint {sequence}: re-planning')
-                schedule = self._plan_passes(scan.features, procedure_file, done)
+                schedule = self._plan_passes(_with_fill(scan.features, rescan.features),
+                                             procedure_file, done)
                 passes = list(schedule.passes)
                 record.passes_planned = done + len(passes)
         self._set_status(progress=job_progress(index + 1, count, 0, 0))
@@ -582,6 +584,20 @@ class Sequencer(Node):
             raise JobError(step, f'move failed: {result.message}',
                            joint_fatal=not self._robot_connected)
         self._last_final_pose = msg_to_pose(result.final_pose.pose)
+
+
+def _with_fill(empty_groove, rescan):
+    """The groove geometry of the empty joint with the fill measured by a re-scan.
+
+    Bevels and gap are measured best before welding (a fill hides them), so a
+    re-plan keeps those and takes only the root offset and remaining area
+    from the re-scan.
+    """
+    features = copy.deepcopy(empty_groove)
+    features.root_offset = rescan.root_offset
+    features.remaining_area = rescan.remaining_area
+    features.header = rescan.header
+    return features
 
 
 def main(args: list[str] | None = None) -> None:

@@ -27,6 +27,7 @@ from rcl_interfaces.msg import (FloatingPointRange, ParameterDescriptor, Paramet
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
+from std_srvs.srv import Trigger
 from weld_interfaces.msg import JointLocationArray
 from weld_interfaces.srv import Localize
 
@@ -95,6 +96,10 @@ class QrLocalizerNode(Node):
         self.declare_parameter('default_timeout_s', 2.0, ParameterDescriptor(
             description='Wait for a fresh image when the request gives 0, s',
             floating_point_range=_float_range(0.0, 60.0)))
+        self.declare_parameter('camera_trigger_service', '', ParameterDescriptor(
+            description='std_srvs/Trigger service that makes a software-triggered camera take '
+                        'a frame, called by localize (empty: the camera streams)',
+            read_only=True))
         self.add_on_set_parameters_callback(self._check_parameters)
 
         try:
@@ -118,8 +123,12 @@ class QrLocalizerNode(Node):
         self._joints_pub = self.create_publisher(JointLocationArray, '/localization/joints',
                                                  LATCHED_QOS)
         self._debug_pub = self.create_publisher(Image, '/localization/debug_image', SENSOR_QOS)
+        self._service_group = ReentrantCallbackGroup()
+        trigger = self.get_parameter('camera_trigger_service').value
+        self._trigger = (self.create_client(Trigger, trigger, callback_group=self._service_group)
+                         if trigger else None)
         self.create_service(Localize, '/localization/localize', self._on_localize,
-                            callback_group=ReentrantCallbackGroup())
+                            callback_group=self._service_group)
         x, y, z, a, b, c = self._hand_eye.to_kuka()
         self.get_logger().info(f'qr_localizer ready; gHe X {x:.1f} Y {y:.1f} Z {z:.1f} mm '
                                f'A {a:.2f} B {b:.2f} C {c:.2f} deg')
@@ -201,6 +210,13 @@ class QrLocalizerNode(Node):
             self.get_parameter('default_timeout_s').value
         with self._lock:
             seen = self._image_count
+        if self._trigger is not None:
+            if not self._trigger.wait_for_service(timeout_sec=min(timeout, 2.0)):
+                response.success = False
+                response.message = (f'camera trigger {self._trigger.srv_name} is not available')
+                return self._fail(response)
+            self._trigger.call_async(Trigger.Request())  # the frame arrives on the topic
+        with self._lock:
             deadline = time.monotonic() + timeout
             # wait for an image newer than the call, and intrinsics to go with it
             while (self._image_count == seen or self._camera is None) and self.context.ok():

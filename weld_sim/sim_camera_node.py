@@ -13,6 +13,12 @@ it was given, not the unknowable truth.
 Rendering a 5 MP frame takes a sizeable fraction of a second, so it runs in
 its own callback group on a multi-threaded executor and pose updates keep
 flowing meanwhile.
+
+With ``trigger_mode`` the camera is software-triggered, as industrial cameras
+in a cell usually are: no frame runs on a timer, and each call of
+``/camera/trigger`` (std_srvs/Trigger) renders and publishes one frame at the
+current pose. The fast-mode demo uses it so that 5 MP frames are rendered (and
+recorded) only when the localiser asks for one.
 """
 
 from __future__ import annotations
@@ -23,6 +29,7 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
+from std_srvs.srv import Trigger
 
 from weld_core.conversions import array_to_image, intrinsics_to_camera_info
 from weld_core.errors import WeldError
@@ -48,6 +55,8 @@ class SimCameraNode(Node):
             Param('blur_sigma_px', 0.8, 'Optical blur (Gaussian sigma), px', 0.0, 10.0,
                   read_only=True),
             Param('noise_sigma', 2.0, 'Sensor noise, grey levels', 0.0, 50.0, read_only=True),
+            Param('trigger_mode', False, 'Software trigger: a frame per /camera/trigger call '
+                  'instead of rate_hz', read_only=True),
             Param('camera_info_file', str(config_dir() / 'cell' / 'camera_info.yaml'),
                   'Calibration published as CameraInfo (the NOMINAL intrinsics)',
                   read_only=True),
@@ -71,16 +80,22 @@ class SimCameraNode(Node):
         self._info_pub = self.create_publisher(CameraInfo, '/camera/camera_info', SENSOR_QOS)
         self.create_subscription(PoseStamped, '/sim/tcp_pose_true', self._on_pose, SENSOR_QOS)
         self._group = MutuallyExclusiveCallbackGroup()
-        self._timer = self.create_timer(1.0 / values['rate_hz'], self._publish,
-                                        callback_group=self._group)
+        self._timer = None
+        if values['trigger_mode']:
+            self.create_service(Trigger, '/camera/trigger', self._on_trigger,
+                                callback_group=self._group)
+            timing = 'software-triggered (/camera/trigger)'
+        else:
+            self._timer = self.create_timer(1.0 / values['rate_hz'], self._publish,
+                                            callback_group=self._group)
+            timing = f'at {values["rate_hz"]:g} Hz'
         self.add_post_set_parameters_callback(self._on_params)
         self.get_logger().info(f'scene {self.scene.name!r}, {truth.camera.width}x'
-                               f'{truth.camera.height} {values["encoding"]} at '
-                               f'{values["rate_hz"]:g} Hz')
+                               f'{truth.camera.height} {values["encoding"]} {timing}')
 
     def _on_params(self, params) -> None:
         for p in params:
-            if p.name == 'rate_hz':
+            if p.name == 'rate_hz' and self._timer is not None:
                 self._timer.cancel()
                 self.destroy_timer(self._timer)
                 self._timer = self.create_timer(1.0 / p.value, self._publish,
@@ -91,15 +106,22 @@ class SimCameraNode(Node):
         if pose is not None:
             self._pose, self._stamp = pose, msg.header.stamp
 
-    def _publish(self) -> None:
+    def _on_trigger(self, _request, response):
+        response.success = self._publish()
+        response.message = ('frame published' if response.success else
+                            'no TCP pose yet (/sim/tcp_pose_true): no frame')
+        return response
+
+    def _publish(self) -> bool:
         if self._pose is None:
-            return
+            return False
         pose, stamp = self._pose, self._stamp
         frame = self._renderer.render(pose @ self._hand_eye, self._rng)
         n = self._nominal
         self._image_pub.publish(array_to_image(frame, stamp, self._frame))
         self._info_pub.publish(intrinsics_to_camera_info(n.camera_matrix, n.dist_coeffs, n.size,
                                                          stamp, self._frame))
+        return True
 
 
 def main(args=None) -> None:

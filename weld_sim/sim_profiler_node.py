@@ -6,6 +6,11 @@ sim_robot) and ``/sim/deposits`` (the welder's deposit state); publishes
 driver's layout) at ``rate_hz`` of the node clock (sim time with
 use_sim_time). Each profile is rendered at the latest true pose through the
 TRUE hand-laser transform, stamped with that pose's stamp.
+
+Profile transfer can be switched as the scanCONTROL SDK's start/stop profile
+transfer does: service ``/scancontrol/profile_transfer`` (std_srvs/SetBool),
+and ``transfer_on_start`` (default true, like the driver). The fast-mode job
+streams only during scans, which keeps its bag small and the cell fast.
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import String
+from std_srvs.srv import SetBool
 
 from weld_core.conversions import profile_to_pointcloud2
 from weld_core.errors import WeldError
@@ -40,6 +46,8 @@ class SimProfilerNode(Node):
                   read_only=True),
             Param('outlier_probability', 0.001, 'Chance of a specular outlier per point',
                   0.0, 0.5, read_only=True),
+            Param('transfer_on_start', True, 'Stream profiles from the start (else only after '
+                  '/scancontrol/profile_transfer true)', read_only=True),
         ])
         spec = ProfilerSpec(depth_noise_mm=values['depth_noise_mm'],
                             dropout_probability=values['dropout_probability'],
@@ -54,6 +62,8 @@ class SimProfilerNode(Node):
         self._pub = self.create_publisher(PointCloud2, '/scancontrol_pointcloud', SENSOR_QOS)
         self.create_subscription(PoseStamped, '/sim/tcp_pose_true', self._on_pose, SENSOR_QOS)
         self.create_subscription(String, '/sim/deposits', self._on_deposits, LATCHED_QOS)
+        self._transfer = bool(values['transfer_on_start'])
+        self.create_service(SetBool, '/scancontrol/profile_transfer', self._on_transfer)
         self._timer = self.create_timer(1.0 / values['rate_hz'], self._publish)
         self.add_post_set_parameters_callback(self._on_params)
         self.get_logger().info(f'scene {self.scene.name!r} ({len(self.scene.joints)} joints), '
@@ -77,8 +87,14 @@ class SimProfilerNode(Node):
         except WeldError as exc:
             self.get_logger().error(f'ignoring /sim/deposits: {exc}')
 
+    def _on_transfer(self, request, response):
+        self._transfer = bool(request.data)
+        response.success = True
+        response.message = 'profile transfer ' + ('started' if self._transfer else 'stopped')
+        return response
+
     def _publish(self) -> None:
-        if self._pose is None:
+        if self._pose is None or not self._transfer:
             return
         sensor = self._pose @ self._hand_laser
         profile = self._model.render(sensor, self._deposits, self._rng)

@@ -29,8 +29,9 @@ nodes:
   - name: touch_sensing
     executable: touch_sensing
     restart: true
-  # laser_profiler: not written yet (weld_laser/laser_profiler_node.py):
-  # - {name: laser_profiler, executable: laser_profiler, restart: true}
+  - name: laser_profiler
+    executable: laser_profiler
+    restart: true
   - name: angle_compensation
     executable: angle_compensation
     restart: true

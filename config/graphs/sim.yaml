@@ -10,9 +10,11 @@ parameters:                       # given to every node; a node's own values win
 env:
   RCUTILS_COLORIZED_OUTPUT: '0'
 ready:
-  topics: [/clock, /rsi/tcp_pose, /camera/image_raw, /scancontrol_pointcloud]
-  services: [/localization/localize, /angle_compensation/compensate, /planner/plan]
-  actions: [/rsi/move_linear, /touch_sensing/touch_sense, /sequencer/run_job]
+  topics: [/clock, /rsi/tcp_pose, /scancontrol_pointcloud]
+  services: [/localization/localize, /angle_compensation/compensate, /planner/plan,
+             /welder/set_arc]
+  actions: [/rsi/move_linear, /touch_sensing/touch_sense, /laser/scan_seam,
+            /sequencer/run_job]
 nodes:
   # --- the simulated cell
   - name: sim_robot
@@ -22,15 +24,23 @@ nodes:
       fast_mode: true
       rsi_config: $(config)/rsi/sim/RSI_EthernetConfig_relative.xml
       correction_mode: relative
+      max_offset_deg: 180.0       # the torch turns more than 90 deg from the start pose
+      clock_every_n_cycles: 5     # /clock every 20 ms of sim time
+      pose_every_n_cycles: 5      # /sim/tcp_pose_true every 20 ms
     required: true
   - name: sim_camera
     executable: sim_camera
+    parameters:
+      trigger_mode: true          # 5 MP frames only when the localiser asks
     restart: true
   - name: sim_profiler
     executable: sim_profiler
+    parameters:
+      rate_hz: 25.0               # 5 profiles per mm at the paper's 5 mm/s scan
     restart: true
-  # sim_welder: not written yet (weld_sim/sim_welder_node.py); add it here when it exists:
-  # - {name: sim_welder, executable: sim_welder, required: true}
+  - name: sim_welder
+    executable: sim_welder
+    required: true
 
   # --- the welding nodes
   - name: rsi_bridge
@@ -38,15 +48,21 @@ nodes:
     parameters:
       rsi_config: $(config)/rsi/sim/RSI_EthernetConfig_relative.xml
       correction_mode: relative
+      use_sim_time: false         # a /clock subscription would starve the RSI thread
+      stamp_from_ipoc: true       # sim time from the robot's IPOC instead
+      pose_publish_every_n: 5     # /rsi/tcp_pose every 20 ms
     required: true
   - name: qr_localizer
     executable: qr_localizer
+    parameters:
+      camera_trigger_service: /camera/trigger
     restart: true
   - name: touch_sensing
     executable: touch_sensing
     restart: true
-  # laser_profiler: not written yet (weld_laser/laser_profiler_node.py):
-  # - {name: laser_profiler, executable: laser_profiler, restart: true}
+  - name: laser_profiler
+    executable: laser_profiler
+    restart: true
   - name: angle_compensation
     executable: angle_compensation
     restart: true
@@ -59,4 +75,7 @@ nodes:
     executable: sequencer
     parameters:
       procedure_file: $(config)/wps/paper_table_3_8.yaml
+      # two views (camera ~370 mm above the plates) that together see every marker
+      capture_poses: [331.0, 119.0, 10.0, 0.0, 89.0, 0.0,
+                      331.0, -71.0, 10.0, 0.0, 89.0, 0.0]
     required: true

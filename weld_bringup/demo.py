@@ -1,0 +1,260 @@
+"""The main job: bring up a cell, run the whole welding job, and write its record and report.
+
+``weld demo`` runs it on the simulated cell with the reference paper's three
+joints in fast mode. It writes ``runs/<stamp>/``:
+
+* ``bag/``: the rosbag2 MCAP bag of every topic (crash-safe: readable after a kill);
+* ``joint_<n>/schedule.csv`` and ``schedule.yaml``: each joint's schedule;
+* ``report.html``: one offline page with every plot;
+* ``summary.json``: the figures of the job (also printed at the end);
+* ``logs/``: one log per node.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from weld_core.errors import WeldError
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+CONFIG_DIR = REPO_ROOT / 'config'
+
+
+class DemoError(WeldError):
+    """The job could not be run (the graph did not come up, the job was refused)."""
+
+
+@dataclass(frozen=True)
+class DemoOptions:
+    """What ``weld demo`` runs.
+
+    Attributes:
+        graph: Graph description (YAML path).
+        scene_file: Scene of the simulated cell.
+        runs_dir: Folder where ``<stamp>/`` is created.
+        procedure_file: WPS YAML.
+        first_joint: Sequence number to start from (0: the first).
+        ready_timeout_s: Wall time allowed for the graph to come up, s.
+        job_timeout_s: Wall time allowed for the whole job, s.
+        overrides: Extra parameter overrides (``node.param`` or ``param``).
+        echo_nodes: Print the nodes' output too (else it goes to logs/ only).
+    """
+
+    graph: Path = CONFIG_DIR / 'graphs' / 'sim.yaml'
+    scene_file: Path = CONFIG_DIR / 'scenes' / 'paper_three_joints.yaml'
+    runs_dir: Path = Path('runs')
+    procedure_file: Path = CONFIG_DIR / 'wps' / 'paper_table_3_8.yaml'
+    first_joint: int = 0
+    ready_timeout_s: float = 180.0
+    job_timeout_s: float = 3600.0
+    overrides: tuple[tuple[str, object], ...] = ()
+    echo_nodes: bool = False
+
+
+def new_run_dir(runs_dir: Path) -> Path:
+    """Create ``runs_dir/<UTC stamp>`` (with a suffix if taken) and return it."""
+    stamp = time.strftime('%Y%m%d-%H%M%S', time.gmtime())
+    runs_dir.mkdir(parents=True, exist_ok=True)
+    for suffix in [''] + [f'-{i}' for i in range(1, 100)]:
+        path = runs_dir / f'{stamp}{suffix}'
+        try:
+            path.mkdir()
+            return path
+        except FileExistsError:
+            continue
+    raise DemoError(f'cannot create a run folder under {runs_dir}')
+
+
+def run_job(options: DemoOptions, say=print) -> tuple[int, Path]:
+    """Bring up the graph, run the job, record it, and write schedules, report and summary.
+
+    Args:
+        options: What to run.
+        say: Progress output (a print-like callable).
+
+    Returns:
+        (exit code: 0 when every joint was welded, 1 otherwise; the run folder).
+
+    Raises:
+        DemoError: The graph did not come up or the job could not start.
+    """
+    import rclpy
+    from rclpy.action import ActionClient
+    from rclpy.executors import MultiThreadedExecutor
+    from rclpy.parameter import Parameter
+
+    from weld_bringup.recorder import BagRecorder
+    from weld_bringup.supervisor import Supervisor, SupervisorError
+    from weld_interfaces.action import RunJob
+
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    run_dir = new_run_dir(options.runs_dir)
+    say(f'weld demo: run folder {run_dir}')
+    graph_log = open(run_dir / 'graph.log', 'w', encoding='utf-8')
+    overrides = {'scene_file': str(options.scene_file),
+                 'sequencer.procedure_file': str(options.procedure_file),
+                 'multipass_planner.procedure_file': str(options.procedure_file)}
+    overrides.update(dict(options.overrides))
+    supervisor = Supervisor(options.graph, overrides=overrides, log_dir=run_dir / 'logs',
+                            output=sys.stdout if options.echo_nodes else graph_log)
+    started = time.monotonic()
+    context = None
+    recorder = None
+    executor = None
+    spin_thread = None
+    outcome = {'result': None, 'error': None}
+    try:
+        say(f'weld demo: bringing up {supervisor.graph.name} '
+            f'({len(supervisor.graph.nodes)} nodes, each in its own process)')
+        supervisor.start()
+        try:
+            supervisor.wait_until_ready(timeout_s=options.ready_timeout_s)
+        except SupervisorError as error:
+            raise DemoError(str(error)) from None
+        say(f'weld demo: graph up after {time.monotonic() - started:.1f} s')
+
+        context = rclpy.context.Context()
+        rclpy.init(context=context)
+        node = rclpy.create_node('weld_demo', context=context,
+                                 parameter_overrides=[Parameter('use_sim_time', value=True)])
+        executor = MultiThreadedExecutor(context=context)
+        executor.add_node(node)
+        spin_thread = threading.Thread(target=executor.spin, daemon=True)
+        spin_thread.start()
+        recorder = BagRecorder(node, run_dir / 'bag')
+        recorder.start()
+        time.sleep(1.0)  # let the recorder subscribe to the latched topics first
+        client = ActionClient(node, RunJob, '/sequencer/run_job')
+        if not client.wait_for_server(timeout_sec=30.0):
+            raise DemoError('the sequencer does not serve /sequencer/run_job')
+        last = {'line': ''}
+
+        def on_feedback(feedback) -> None:
+            status = feedback.feedback.status
+            line = (f'[{100 * status.progress:5.1f} %] {status.state:13s} '
+                    f'joint {status.joint_sequence}/{status.joint_count} '
+                    f'pass {status.pass_index}/{status.pass_count}  {status.message}')
+            if line != last['line']:
+                last['line'] = line
+                say(line)
+
+        done = threading.Event()
+        goal = RunJob.Goal(first_joint=options.first_joint,
+                           procedure_file=str(options.procedure_file))
+        send = client.send_goal_async(goal, feedback_callback=on_feedback)
+
+        def on_goal(future) -> None:
+            handle = future.result()
+            if not handle.accepted:
+                outcome['error'] = 'the sequencer rejected the job'
+                done.set()
+                return
+            handle.get_result_async().add_done_callback(
+                lambda f: (outcome.__setitem__('result', f.result().result), done.set()))
+
+        send.add_done_callback(on_goal)
+        deadline = time.monotonic() + options.job_timeout_s
+        while not done.wait(0.5):
+            for event in supervisor.poll():
+                say(f'weld demo: {event.describe()}')
+            if supervisor.failed is not None:
+                outcome['error'] = f'node {supervisor.failed.name} died during the job'
+                break
+            if time.monotonic() > deadline:
+                outcome['error'] = f'the job did not end within {options.job_timeout_s:.0f} s'
+                break
+        if outcome['error'] is not None:
+            say(f'weld demo: {outcome["error"]}')
+    except KeyboardInterrupt:
+        outcome['error'] = 'interrupted'
+        say('weld demo: interrupted; stopping the cell')
+    finally:
+        if recorder is not None:
+            info = recorder.stop()
+            say(f'weld demo: recorded {info.message_count} messages on '
+                f'{len(info.topics)} topics')
+        if executor is not None:
+            executor.shutdown()
+        if context is not None:
+            rclpy.try_shutdown(context=context)
+        supervisor.stop()
+        graph_log.close()
+    wall_time_s = time.monotonic() - started
+    result = outcome['result']
+    if result is not None:
+        say(f'weld demo: job ended: {result.message}')
+    code = write_outputs(run_dir, options, wall_time_s, say)
+    ok = result is not None and result.success and code == 0
+    return (0 if ok else 1), run_dir
+
+
+def write_outputs(run_dir: Path, options: DemoOptions, wall_time_s: float | None,
+                  say=print) -> int:
+    """Schedules, report and summary of a run folder, from its bag.
+
+    Returns:
+        0 when they were written, 1 when the bag holds no job record.
+    """
+    from weld_bringup.job_record import read_job_record
+    from weld_bringup.record import JobRecordError
+    from weld_bringup.report import render_html, summary
+    from weld_scheduler.planner import plan_schedule
+    from weld_scheduler.schedule_io import write_atomic, write_schedule_files
+    from weld_scheduler.wps import load_procedure
+
+    try:
+        record = read_job_record(run_dir / 'bag')
+    except JobRecordError as error:
+        say(f'weld demo: no report: {error}')
+        return 1
+    procedure = load_procedure(options.procedure_file)
+    schedules = {}
+    for joint in record.joints:
+        groove = joint.measured_groove()
+        if groove is None:
+            continue
+        try:
+            schedule = plan_schedule(groove, procedure)
+        except WeldError as error:
+            say(f'weld demo: joint {joint.sequence}: no schedule drawn: {error}')
+            continue
+        schedules[joint.sequence] = schedule
+        write_schedule_files(schedule, run_dir / f'joint_{joint.sequence}')
+    facts = summary(record, wall_time_s)
+    facts['run_dir'] = str(run_dir)
+    for entry in facts['joints']:
+        schedule = schedules.get(entry['sequence'])
+        entry['schedule_passes_rederived'] = None if schedule is None else len(schedule.passes)
+    write_atomic(run_dir / 'summary.json', json.dumps(facts, indent=2, default=float))
+    write_atomic(run_dir / 'report.html', render_html(record, schedules, wall_time_s))
+    say(format_summary(facts))
+    say(f'weld demo: report {run_dir / "report.html"}')
+    return 0
+
+
+def format_summary(facts: dict) -> str:
+    """The summary as a few lines of text."""
+    lines = [f'job {facts["state"]}: {facts["message"]}',
+             f'sim time {facts["sim_time_s"]:.0f} s'
+             + (f', wall {facts["wall_time_s"]:.0f} s (x{facts["sim_over_wall"]:.1f})'
+                if facts.get('wall_time_s') else '')]
+    for joint in facts['joints']:
+        errors = joint['errors_vs_truth'].get('features', {})
+        text = ', '.join(f'{key.split("_")[0]} {value["error"]:+.2f}'
+                         for key, value in errors.items())
+        fill = joint.get('fill')
+        fill_text = (f'; fill {100 * fill["fill_fraction"]:.0f} %' if fill else '')
+        lines.append(f'  joint {joint["sequence"]}: {"welded" if joint["success"] else "FAILED"}'
+                     f', {joint["passes_completed"]}/{joint["passes_planned"]} passes'
+                     f'{fill_text}; feature errors vs truth: {text or "n/a"}')
+    if facts.get('rsi'):
+        rsi = facts['rsi']
+        lines.append(f'  RSI: max Delay {rsi["max_robot_delay"]}, {rsi["late_replies"]} late '
+                     f'replies, {rsi["link_dropouts"]} drop-outs')
+    return '\n'.join(lines)

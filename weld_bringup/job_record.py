@@ -1,0 +1,173 @@
+"""Read a job's record from its bag: the conversion from messages to :mod:`weld_bringup.record`.
+
+A job's record is its bag: every topic the graph published. This module reads
+the topics the report needs and turns the messages into the frozen dataclasses
+of :mod:`weld_bringup.record`, in welding units (mm, deg, s).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+from rclpy.serialization import deserialize_message
+
+from weld_bringup.bag import bag_info, read_bag
+from weld_bringup.introspection import import_message_type
+from weld_bringup.record import (JobRecord, JobRecordError, JointRecord, MeasuredFeature,
+                                 ProfileSample, RsiRecord)
+from weld_core.conversions import msg_to_point, msg_to_pose, pointcloud2_to_profile
+from weld_core.frames import Pose
+
+FEATURE_TOPICS = ('/job/joint_results', '/job/status', '/sim/ground_truth', '/rsi/state',
+                  '/laser/profile_features', '/planner/schedule', '/localization/joints')
+PROFILE_TOPIC = '/scancontrol_pointcloud'
+
+
+_TO_DEG = math.degrees(1.0)
+_FEATURE_FIELDS = (('thickness', 'thickness_mm', 1e3), ('groove_angle', 'groove_angle_deg', _TO_DEG),
+                   ('root_gap', 'root_gap_mm', 1e3), ('root_face', 'root_face_mm', 1e3),
+                   ('root_offset', 'root_offset_mm', 1e3))
+
+
+def _measured(groove_msg) -> dict[str, MeasuredFeature]:
+    out = {}
+    for field_name, key, scale in _FEATURE_FIELDS:
+        stat = getattr(groove_msg, field_name)
+        if stat.samples > 0 and math.isfinite(stat.value):
+            out[key] = MeasuredFeature(stat.value * scale, stat.spread * scale, stat.samples)
+    return out
+
+
+def _pose_or_none(msg) -> Pose | None:
+    q = msg.orientation
+    if q.x == 0.0 and q.y == 0.0 and q.z == 0.0 and q.w == 0.0:
+        return None
+    return msg_to_pose(msg)
+
+
+def read_job_record(bag_path: Path | str) -> JobRecord:
+    """Read a job's record from its bag.
+
+    Args:
+        bag_path: The job's bag folder.
+
+    Raises:
+        JobRecordError: The bag holds no job status.
+        weld_bringup.bag.BagError: The bag cannot be read.
+    """
+    bag_path = Path(bag_path)
+    types: dict[str, type] = {}
+    statuses, results, states, profiles, schedules = [], [], [], [], []
+    truth = None
+    first_ns = last_ns = None
+    for message in read_bag(bag_path, topics=FEATURE_TOPICS):
+        cls = types.get(message.msgtype)
+        if cls is None:
+            cls = types[message.msgtype] = import_message_type(message.msgtype)
+        msg = deserialize_message(bytes(message.data), cls)
+        first_ns = message.stamp_ns if first_ns is None else min(first_ns, message.stamp_ns)
+        last_ns = message.stamp_ns if last_ns is None else max(last_ns, message.stamp_ns)
+        if message.topic == '/job/status':
+            statuses.append(msg)
+        elif message.topic == '/job/joint_results':
+            results.append(msg)
+        elif message.topic == '/rsi/state':
+            states.append((message.stamp_ns, msg))
+        elif message.topic == '/sim/ground_truth':
+            truth = json.loads(msg.data)
+        elif message.topic == '/laser/profile_features':
+            profiles.append(msg)
+        elif message.topic == '/planner/schedule':
+            schedules.append(msg)
+    if not statuses:
+        raise JobRecordError(f'{bag_path}: no /job/status in the bag: not a job record')
+    final = statuses[-1]
+    clouds = _profile_clouds(bag_path, results, profiles)
+    joints = []
+    latest: dict[int, object] = {}
+    for result in results:
+        latest[result.joint_sequence] = result
+    for sequence in sorted(latest):
+        result = latest[sequence]
+        features = result.groove
+        joints.append(JointRecord(
+            sequence=sequence, success=result.success, message=result.message,
+            marker_pose=_pose_or_none(result.marker_pose),
+            seam_frame=_pose_or_none(result.seam_frame),
+            compensation_deg=(math.degrees(result.error_about_x),
+                              math.degrees(result.error_about_y),
+                              math.degrees(result.error_about_z)),
+            measured=_measured(features), length_mm=features.length * 1e3,
+            start_mm=msg_to_point(features.start_point), end_mm=msg_to_point(features.end_point),
+            passes_planned=result.passes_planned, passes_completed=result.passes_completed,
+            arc_time_s=result.arc_time,
+            schedule_passes=tuple(len(s.passes) for s in schedules
+                                  if s.joint_sequence == sequence),
+            profile=clouds.get(sequence)))
+    rsi = _rsi_record(states, first_ns)
+    info = bag_info(bag_path)
+    return JobRecord(bag_path=bag_path, final_state=final.state, final_message=final.message,
+                     errors=tuple(final.errors),
+                     sim_duration_s=((last_ns - first_ns) * 1e-9 if first_ns is not None else 0.0),
+                     joints=tuple(joints), truth=truth, rsi=rsi,
+                     message_count=info.message_count)
+
+
+def _rsi_record(states: list, first_ns: int | None) -> RsiRecord | None:
+    if not states:
+        return None
+    t = np.array([(stamp - (first_ns or stamp)) * 1e-9 for stamp, _ in states])
+    delay = np.array([s.robot_delay for _, s in states], dtype=float)
+    late = np.array([s.late_replies for _, s in states], dtype=float)
+    active = np.array([s.connected and s.rsi_active for _, s in states])
+    # a drop-out: active, then not, while the job still ran
+    timeouts = int(np.count_nonzero(active[:-1] & ~active[1:])) if active.size > 1 else 0
+    return RsiRecord(time_s=t, robot_delay=delay, late_replies=late,
+                     max_robot_delay=int(delay.max()), timeouts=timeouts,
+                     malformed_packets=int(states[-1][1].malformed_packets))
+
+
+def _profile_clouds(bag_path: Path, results: list, profiles: list) -> dict[int, ProfileSample]:
+    """Pick, per joint, a valid profile near the middle of its measuring scan, with its cloud."""
+    wanted: dict[int, tuple[int, object]] = {}
+    for result in results:
+        if not result.groove.confidence and not result.groove.thickness.samples:
+            continue
+        start = msg_to_point(result.groove.start_point)
+        end = msg_to_point(result.groove.end_point)
+        middle = 0.5 * (start + end)
+        best = None
+        for profile in profiles:
+            if not profile.valid:
+                continue
+            distance = float(np.linalg.norm(msg_to_point(profile.seam_point) - middle))
+            if best is None or distance < best[0]:
+                best = (distance, profile)
+        if best is not None and best[0] < 20.0:
+            stamp = best[1].header.stamp
+            wanted[result.joint_sequence] = (stamp.sec * 1_000_000_000 + stamp.nanosec, best[1])
+    if not wanted:
+        return {}
+    by_stamp = {stamp: (sequence, profile) for sequence, (stamp, profile) in wanted.items()}
+    cloud_type = import_message_type('sensor_msgs/msg/PointCloud2')
+    out = {}
+    for message in read_bag(bag_path, topics=[PROFILE_TOPIC]):
+        cloud = deserialize_message(bytes(message.data), cloud_type)
+        stamp = cloud.header.stamp.sec * 1_000_000_000 + cloud.header.stamp.nanosec
+        if stamp not in by_stamp:
+            continue
+        sequence, profile = by_stamp.pop(stamp)
+        x_mm, z_mm = pointcloud2_to_profile(cloud)
+        out[sequence] = ProfileSample(
+            x_mm=x_mm, z_mm=z_mm, seam_x_mm=profile.seam_x * 1e3, seam_z_mm=profile.seam_z * 1e3,
+            features={'thickness_mm': profile.thickness * 1e3,
+                      'groove_angle_deg': math.degrees(profile.groove_angle),
+                      'root_gap_mm': profile.root_gap * 1e3,
+                      'root_face_mm': profile.root_face * 1e3,
+                      'confidence': profile.confidence})
+        if not by_stamp:
+            break
+    return out
