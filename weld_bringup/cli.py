@@ -20,6 +20,7 @@ DISTRIBUTION = 'weld_automation'
 # Packages whose cli.py adds subcommands; a package not written yet is skipped.
 PLUGIN_MODULES = (
     'weld_sim.cli',
+    'weld_rsi_bridge.cli',
     'weld_localization.cli',
     'weld_laser.cli',
     'weld_scheduler.cli',
