@@ -22,7 +22,7 @@ from weld_core.conversions import (array_to_image, intrinsics_to_camera_info, ms
                                    pose_to_msg, pose_to_stamped, seconds_to_stamp)
 from weld_core.frames import Pose
 from weld_core.groove import VGroove
-from weld_core.qos import LATCHED_QOS, SENSOR_QOS, STATE_QOS
+from weld_core.qos import IMAGE_QOS, LATCHED_QOS, STATE_QOS
 from weld_localization.qr_localizer_node import QrLocalizerNode
 from weld_localization.synthetic import PinholeRenderer, look_at_marker, qr_texture
 from weld_localization.torch_pose import TorchPoseParameters, initial_torch_pose
@@ -65,8 +65,8 @@ class FakeCamera(Node):
     def __init__(self, image, context):
         super().__init__('fake_camera', context=context)
         self.image = image
-        self.image_pub = self.create_publisher(Image, '/camera/image_raw', SENSOR_QOS)
-        self.info_pub = self.create_publisher(CameraInfo, '/camera/camera_info', SENSOR_QOS)
+        self.image_pub = self.create_publisher(Image, '/camera/image_raw', IMAGE_QOS)
+        self.info_pub = self.create_publisher(CameraInfo, '/camera/camera_info', IMAGE_QOS)
         self.pose_pub = self.create_publisher(PoseStamped, '/rsi/tcp_pose', STATE_QOS)
         self.create_timer(0.1, self.tick)
 

@@ -24,7 +24,7 @@ from std_msgs.msg import String
 
 from weld_core.conversions import pointcloud2_to_profile, pose_to_stamped, seconds_to_stamp
 from weld_core.frames import Pose
-from weld_core.qos import LATCHED_QOS, SENSOR_QOS, STATE_QOS
+from weld_core.qos import IMAGE_QOS, LATCHED_QOS, SENSOR_QOS, STATE_QOS
 from weld_interfaces.msg import WelderState
 from weld_interfaces.srv import SetArc
 from weld_sim.calibration import load_cell
@@ -88,9 +88,9 @@ def test_sim_nodes_publish_over_dds_on_sim_time(ros_context):
     probe.create_subscription(PointCloud2, '/scancontrol_pointcloud',
                               lambda m: got['cloud'].append(m), SENSOR_QOS)
     probe.create_subscription(Image, '/camera/image_raw', lambda m: got['image'].append(m),
-                              SENSOR_QOS)
+                              IMAGE_QOS)
     probe.create_subscription(CameraInfo, '/camera/camera_info', lambda m: got['info'].append(m),
-                              SENSOR_QOS)
+                              IMAGE_QOS)
     probe.create_subscription(WelderState, '/welder/state', lambda m: got['state'].append(m),
                               STATE_QOS)
     probe.create_subscription(String, '/sim/ground_truth', lambda m: got['truth'].append(m),

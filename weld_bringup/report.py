@@ -149,7 +149,8 @@ def localisation_map(record: JobRecord) -> str:
     ax.set_xlabel('base X, mm')
     ax.set_ylabel('base Y, mm')
     ax.set_title('Localisation: marker frames {W} (Y axis) and seams')
-    ax.legend(loc='best', fontsize=8)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc='best', fontsize=8)
     ax.grid(alpha=0.3)
     return _png(fig)
 

@@ -73,6 +73,8 @@ class Sequencer(Node):
         'touch_standoff_mm': (15.0, 2.0, 60.0,
                               'Wire-tip height above the marker origin where touch sensing '
                               'starts, mm.'),
+        'localize_timeout_s': (15.0, 0.5, 120.0,
+                               'Wall time the localiser may wait for a fresh image, s.'),
         'service_timeout_s': (20.0, 1.0, 600.0,
                               'Wall time a service or action server may take to answer, s.'),
     }
@@ -313,7 +315,8 @@ class Sequencer(Node):
                              f'capture {number}/{len(captures)}: moving to the capture pose',
                              joint_sequence=0, pass_index=0, pass_count=0, progress=0.0)
             self._move_to(capture, settings, state=JobState.LOCALIZING)
-            response = self._call(self._localize, Localize.Request(timeout=5.0), 'localize',
+            response = self._call(self._localize, Localize.Request(
+                timeout=self.get_parameter('localize_timeout_s').value), 'localize',
                                   JobState.LOCALIZING)
             if not response.success:
                 messages.append(f'capture {number}: {response.message}')

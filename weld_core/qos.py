@@ -1,6 +1,13 @@
 """The QoS profiles of the graph, named once.
 
-* :data:`SENSOR_QOS`: laser profiles and images (best effort, keep last 10).
+* :data:`SENSOR_QOS`: laser profiles (best effort, keep last 10).
+* :data:`IMAGE_QOS`: camera frames: reliable, keep last 2. A 5 MP mono8 frame is
+  5 MB, about 80 UDP fragments; with best effort one lost fragment loses the
+  frame (measured here: 1 of 5 software-triggered frames arrived, against 5 of
+  5 reliable, 30-60 ms each). Publishers and subscribers of images take
+  ``QoSOverridingOptions.with_default_policies()``, so a camera driver that
+  only offers best effort is matched with the ROS 2 parameter
+  ``qos_overrides./camera/image_raw.subscription.reliability:=best_effort``.
 * :data:`LATCHED_QOS`: latched state (calibration, joints, schedules, ground
   truth): reliable, transient local, depth 1, so a late subscriber still gets it.
 * :data:`COMMAND_QOS`: commands and sensor corrections: reliable, keep last 100,
@@ -28,6 +35,13 @@ LATCHED_QOS = QoSProfile(
 COMMAND_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=100,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
+IMAGE_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=2,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )

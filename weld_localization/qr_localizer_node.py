@@ -1,6 +1,6 @@
 """Node ``qr_localizer``: joint poses in base from the eye-in-hand camera's fiducials.
 
-Subscribes ``/camera/image_raw`` and ``/camera/camera_info`` (SENSOR_QOS) and
+Subscribes ``/camera/image_raw`` and ``/camera/camera_info`` (IMAGE_QOS) and
 ``/rsi/tcp_pose`` (PoseStamped, base; buffered so the pose at an image's stamp is
 interpolated). Serves ``/localization/localize`` (weld_interfaces/srv/Localize):
 it waits up to the request's timeout for an image that arrives after the call,
@@ -26,6 +26,7 @@ from rcl_interfaces.msg import (FloatingPointRange, ParameterDescriptor, Paramet
                                 SetParametersResult)
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
+from rclpy.qos_overriding_options import QoSOverridingOptions
 from sensor_msgs.msg import CameraInfo, Image
 from std_srvs.srv import Trigger
 from weld_interfaces.msg import JointLocationArray
@@ -36,7 +37,7 @@ from weld_core.conversions import (ConversionError, array_to_image, camera_info_
 from weld_core.errors import WeldError
 from weld_core.frames import Pose
 from weld_core.node_runner import run_node
-from weld_core.qos import LATCHED_QOS, SENSOR_QOS, STATE_QOS
+from weld_core.qos import IMAGE_QOS, LATCHED_QOS, STATE_QOS
 from weld_localization.conversions import joints_to_array
 from weld_localization.errors import NoMarkerError
 from weld_localization.fiducials import detect_aruco_markers, detect_qr_codes, to_gray
@@ -96,6 +97,9 @@ class QrLocalizerNode(Node):
         self.declare_parameter('default_timeout_s', 2.0, ParameterDescriptor(
             description='Wait for a fresh image when the request gives 0, s',
             floating_point_range=_float_range(0.0, 60.0)))
+        self.declare_parameter('retrigger_s', 3.0, ParameterDescriptor(
+            description='Trigger the camera again when no frame came within this long, s',
+            floating_point_range=_float_range(0.1, 60.0)))
         self.declare_parameter('camera_trigger_service', '', ParameterDescriptor(
             description='std_srvs/Trigger service that makes a software-triggered camera take '
                         'a frame, called by localize (empty: the camera streams)',
@@ -114,15 +118,17 @@ class QrLocalizerNode(Node):
         self._poses = PoseBuffer(capacity=5000)
 
         sensors = MutuallyExclusiveCallbackGroup()
-        self.create_subscription(Image, '/camera/image_raw', self._on_image, SENSOR_QOS,
-                                 callback_group=sensors)
+        overridable = QoSOverridingOptions.with_default_policies()
+        self.create_subscription(Image, '/camera/image_raw', self._on_image, IMAGE_QOS,
+                                 callback_group=sensors, qos_overriding_options=overridable)
         self.create_subscription(CameraInfo, '/camera/camera_info', self._on_camera_info,
-                                 SENSOR_QOS, callback_group=sensors)
+                                 IMAGE_QOS, callback_group=sensors,
+                                 qos_overriding_options=overridable)
         self.create_subscription(PoseStamped, '/rsi/tcp_pose', self._on_pose, STATE_QOS,
                                  callback_group=sensors)
         self._joints_pub = self.create_publisher(JointLocationArray, '/localization/joints',
                                                  LATCHED_QOS)
-        self._debug_pub = self.create_publisher(Image, '/localization/debug_image', SENSOR_QOS)
+        self._debug_pub = self.create_publisher(Image, '/localization/debug_image', IMAGE_QOS)
         self._service_group = ReentrantCallbackGroup()
         trigger = self.get_parameter('camera_trigger_service').value
         self._trigger = (self.create_client(Trigger, trigger, callback_group=self._service_group)
@@ -215,14 +221,20 @@ class QrLocalizerNode(Node):
                 response.success = False
                 response.message = (f'camera trigger {self._trigger.srv_name} is not available')
                 return self._fail(response)
-            self._trigger.call_async(Trigger.Request())  # the frame arrives on the topic
+        next_trigger = time.monotonic()
         with self._lock:
             deadline = time.monotonic() + timeout
             # wait for an image newer than the call, and intrinsics to go with it
             while (self._image_count == seen or self._camera is None) and self.context.ok():
-                remaining = deadline - time.monotonic()
+                now = time.monotonic()
+                remaining = deadline - now
                 if remaining <= 0:
                     break
+                if self._trigger is not None and now >= next_trigger:
+                    # the frame arrives on the topic; a best-effort 5 MP frame can be
+                    # lost, so trigger again until one comes
+                    self._trigger.call_async(Trigger.Request())
+                    next_trigger = now + self.get_parameter('retrigger_s').value
                 self._lock.wait(min(remaining, 0.1))
             image, camera = self._image, self._camera
             fresh = self._image_count != seen

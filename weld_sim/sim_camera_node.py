@@ -28,13 +28,14 @@ from pathlib import Path
 from geometry_msgs.msg import PoseStamped
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
+from rclpy.qos_overriding_options import QoSOverridingOptions
 from sensor_msgs.msg import CameraInfo, Image
 from std_srvs.srv import Trigger
 
 from weld_core.conversions import array_to_image, intrinsics_to_camera_info
 from weld_core.errors import WeldError
 from weld_core.node_runner import run_node
-from weld_core.qos import SENSOR_QOS
+from weld_core.qos import IMAGE_QOS, SENSOR_QOS
 from weld_sim.calibration import camera_from_dict, config_dir, read_yaml
 from weld_sim.camera_model import CameraRenderer, CameraSpec
 from weld_sim.node_common import node_rng, pose_from_msg, start_sim_node
@@ -76,8 +77,11 @@ class SimCameraNode(Node):
         self._frame = values['frame_id']
         self._pose = None
         self._stamp = None
-        self._image_pub = self.create_publisher(Image, '/camera/image_raw', SENSOR_QOS)
-        self._info_pub = self.create_publisher(CameraInfo, '/camera/camera_info', SENSOR_QOS)
+        overridable = QoSOverridingOptions.with_default_policies()
+        self._image_pub = self.create_publisher(Image, '/camera/image_raw', IMAGE_QOS,
+                                                qos_overriding_options=overridable)
+        self._info_pub = self.create_publisher(CameraInfo, '/camera/camera_info', IMAGE_QOS,
+                                               qos_overriding_options=overridable)
         self.create_subscription(PoseStamped, '/sim/tcp_pose_true', self._on_pose, SENSOR_QOS)
         self._group = MutuallyExclusiveCallbackGroup()
         self._timer = None

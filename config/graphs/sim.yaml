@@ -12,7 +12,7 @@ env:
 ready:
   topics: [/clock, /rsi/tcp_pose, /scancontrol_pointcloud]
   services: [/localization/localize, /angle_compensation/compensate, /planner/plan,
-             /welder/set_arc]
+             /welder/set_arc, /camera/trigger, /scancontrol/profile_transfer]
   actions: [/rsi/move_linear, /touch_sensing/touch_sense, /laser/scan_seam,
             /sequencer/run_job]
 nodes:
