@@ -84,6 +84,12 @@ class _GraphNode:
             f'weld_cli_{os.getpid()}',
             parameter_overrides=[Parameter('use_sim_time', value=use_sim_time)])
 
+    def ok(self) -> bool:
+        return self._rclpy.ok()
+
+    def spin_once(self, timeout_s: float) -> None:
+        self._rclpy.spin_once(self.node, timeout_sec=timeout_s)
+
     def close(self) -> None:
         self.node.destroy_node()
         self._rclpy.try_shutdown()
@@ -132,8 +138,8 @@ def _subscribe(args: argparse.Namespace, callback):
 
     graph = _GraphNode(use_sim_time=getattr(args, 'use_sim_time', False))
     try:
-        type_name = args.type or topic_type(graph.node, args.topic, args.timeout)
-        message_type = import_message_type(type_name)
+        discovered = topic_type(graph.node, args.topic, args.timeout)
+        message_type = import_message_type(args.type or discovered)
         qos = matching_qos(graph.node, args.topic)
         graph.node.create_subscription(message_type, args.topic, callback, qos)
     except BaseException:
@@ -154,8 +160,8 @@ def cmd_topic_echo(args: argparse.Namespace) -> int:
 
     graph = _subscribe(args, on_message)
     try:
-        while graph._rclpy.ok():
-            graph._rclpy.spin_once(graph.node, timeout_sec=0.1)
+        while graph.ok():
+            graph.spin_once(0.1)
             if received and (args.once or (args.count and len(received) >= args.count)):
                 break
     except KeyboardInterrupt:
@@ -183,8 +189,8 @@ def cmd_topic_hz(args: argparse.Namespace) -> int:
     next_print = start + 1.0
     stats = None
     try:
-        while graph._rclpy.ok():
-            graph._rclpy.spin_once(graph.node, timeout_sec=0.05)
+        while graph.ok():
+            graph.spin_once(0.05)
             now = time.monotonic()
             if now >= next_print:
                 next_print += 1.0

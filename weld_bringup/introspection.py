@@ -101,15 +101,18 @@ def wait_for_graph(node: Node, seconds: float) -> None:
 
 
 def topic_type(node: Node, topic: str, timeout_s: float) -> str:
-    """Wait for a topic to appear and return its type name.
+    """Wait for a topic to have a publisher and return its type name.
+
+    Waiting for the publisher too (not just the name) lets :func:`matching_qos`
+    see the publishers' QoS.
 
     Raises:
-        IntrospectionError: The topic did not appear within the timeout.
+        IntrospectionError: No publisher of the topic appeared within the timeout.
     """
     deadline = time.monotonic() + timeout_s
     while True:
         types = dict(node.get_topic_names_and_types())
-        if topic in types:
+        if topic in types and node.get_publishers_info_by_topic(topic):
             return types[topic][0]
         if time.monotonic() >= deadline:
             known = ', '.join(sorted(types)) or 'none'
