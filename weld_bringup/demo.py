@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import os
+import socket
 import sys
 import threading
 import time
@@ -71,6 +72,13 @@ def new_run_dir(runs_dir: Path) -> Path:
     raise DemoError(f'cannot create a run folder under {runs_dir}')
 
 
+def free_udp_port() -> int:
+    """A UDP port on the loopback that nothing holds right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(('127.0.0.1', 0))
+        return probe.getsockname()[1]
+
+
 def run_job(options: DemoOptions, say=print) -> tuple[int, Path]:
     """Bring up the graph, run the job, record it, and write schedules, report and summary.
 
@@ -97,7 +105,10 @@ def run_job(options: DemoOptions, say=print) -> tuple[int, Path]:
     run_dir = new_run_dir(options.runs_dir)
     say(f'weld demo: run folder {run_dir}')
     graph_log = open(run_dir / 'graph.log', 'w', encoding='utf-8')
+    rsi_port = free_udp_port()
     overrides = {'scene_file': str(options.scene_file),
+                 # a port of its own, so that a second cell on this machine cannot clash
+                 'rsi_bridge.port': rsi_port, 'sim_robot.pc_port': rsi_port,
                  'sequencer.procedure_file': str(options.procedure_file),
                  'multipass_planner.procedure_file': str(options.procedure_file)}
     overrides.update(dict(options.overrides))

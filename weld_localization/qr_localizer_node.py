@@ -217,7 +217,7 @@ class QrLocalizerNode(Node):
         with self._lock:
             seen = self._image_count
         if self._trigger is not None:
-            if not self._trigger.wait_for_service(timeout_sec=min(timeout, 2.0)):
+            if not self._trigger.wait_for_service(timeout_sec=timeout):
                 response.success = False
                 response.message = (f'camera trigger {self._trigger.srv_name} is not available')
                 return self._fail(response)
