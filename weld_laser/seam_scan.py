@@ -101,8 +101,9 @@ class SeamScanResult:
             (the scanned extent if a step was not seen).
         start_point_mm: Root middle at the start of the specimen, base, mm.
         end_point_mm: Root middle at the end of the specimen, base, mm.
-        start_detected: A bevel-height step was found at the start.
-        end_detected: A bevel-height step was found at the end.
+        start_detected: A bevel-height step was found at the start (in at
+            least one scan direction; the directions that found it give it).
+        end_detected: The same at the end.
         seam_path_mm: (N, 3) root middle along the seam (inside the specimen,
             ordered along the seam, lateral and height outliers rejected by the
             IQR rule), base, mm.
@@ -414,8 +415,8 @@ def evaluate_scan(profiles: Sequence[TaggedProfile], reference: Pose,
     if not profiles:
         raise SeamScanError('the scan recorded no profiles')
     inside: list[TaggedProfile] = []
-    starts, ends = [], []
-    start_found = end_found = True
+    # edges seen, per direction; the scanned extent where a direction saw none
+    starts, ends, start_fallback, end_fallback = [], [], [], []
     inv = reference.inverse()
     valid = [p for p in profiles if p.features.valid]
     # the typical cross-section: depth of the top surface and bevel height
@@ -438,8 +439,6 @@ def evaluate_scan(profiles: Sequence[TaggedProfile], reference: Pose,
         thickness = np.array([p.features.thickness_mm if p.features.valid else math.nan
                               for p in seq])
         i0, i1 = _edges(bevel, plateau, step_mm, thickness)
-        start_found &= i0 is not None
-        end_found &= i1 is not None
         lo = i0 if i0 is not None else 0
         hi = i1 if i1 is not None else len(seq) - 1
         if hi < lo:
@@ -449,12 +448,12 @@ def evaluate_scan(profiles: Sequence[TaggedProfile], reference: Pose,
             starts.append(0.5 * (_y_extreme(seq[lo - 1], depths, y[lo - 1], min)
                                  + _y_extreme(seq[lo], depths, y[lo], min)))
         else:
-            starts.append(y[lo])
+            start_fallback.append(y[lo])
         if i1 is not None:
             ends.append(0.5 * (_y_extreme(seq[hi], depths, y[hi], max)
                                + _y_extreme(seq[hi + 1], depths, y[hi + 1], max)))
         else:
-            ends.append(y[hi])
+            end_fallback.append(y[hi])
         inside += [p for p in thin_profiles(seq[lo:hi + 1] if direction > 0 else
                                             seq[lo:hi + 1][::-1], feature_spacing_mm, reference)
                    if p.features.valid]
@@ -474,7 +473,10 @@ def evaluate_scan(profiles: Sequence[TaggedProfile], reference: Pose,
     a = np.column_stack((local[keep, 1], np.ones(int(keep.sum()))))
     cx, *_ = np.linalg.lstsq(a, local[keep, 0], rcond=None)
     cz, *_ = np.linalg.lstsq(a, local[keep, 2], rcond=None)
-    y_start, y_end = float(np.mean(starts)), float(np.mean(ends))
+    # a direction that saw an edge wins over one that only ran out of profiles
+    start_found, end_found = bool(starts), bool(ends)
+    y_start = float(np.mean(starts)) if starts else float(min(start_fallback))
+    y_end = float(np.mean(ends)) if ends else float(max(end_fallback))
 
     def on_line(yv: float) -> np.ndarray:
         return reference.transform_points(np.array([cx[0] * yv + cx[1], yv,
