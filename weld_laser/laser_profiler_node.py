@@ -38,6 +38,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
+from std_srvs.srv import SetBool
 
 from weld_core.conversions import (ConversionError, msg_to_pose, pointcloud2_to_profile,
                                    pose_to_stamped, stamp_to_seconds)
@@ -90,6 +91,9 @@ class LaserProfilerNode(Node):
                                  callback_group=self._group)
         self._move = ActionClient(self, MoveLinear, '/rsi/move_linear',
                                   callback_group=self._group)
+        transfer = self.get_parameter('transfer_service').value
+        self._transfer = (self.create_client(SetBool, transfer, callback_group=self._group)
+                          if transfer else None)
         self._server = ActionServer(self, ScanSeam, '/laser/scan_seam', self._execute,
                                     goal_callback=self._on_goal,
                                     cancel_callback=lambda _: CancelResponse.ACCEPT,
@@ -143,6 +147,10 @@ class LaserProfilerNode(Node):
         d('move_timeout_s', 600.0, ParameterDescriptor(
             description='Longest wait for one move_linear goal, s.',
             floating_point_range=_float_range(1.0, 3600.0)))
+        d('transfer_service', '', ParameterDescriptor(
+            description='std_srvs/SetBool service switching the profiler\'s profile transfer, '
+                        'on for each scan and off after it (empty: the profiler streams).',
+            read_only=True))
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         values = {p.name: p.value for p in params}
@@ -268,7 +276,11 @@ class LaserProfilerNode(Node):
         goal: ScanSeam.Goal = goal_handle.request
         result = ScanSeam.Result()
         try:
-            scan = self._run_scan(goal_handle, goal)
+            self._switch_transfer(True)
+            try:
+                scan = self._run_scan(goal_handle, goal)
+            finally:
+                self._switch_transfer(False)
         except _Cancelled:
             goal_handle.canceled()
             result.message = 'scan cancelled'
@@ -294,6 +306,24 @@ class LaserProfilerNode(Node):
         goal_handle.succeed()
         self.get_logger().info(f'scan_seam: {result.message}')
         return result
+
+    def _switch_transfer(self, on: bool) -> None:
+        """Start or stop the profiler's profile transfer, where a service for it is set.
+
+        Raises:
+            SeamScanError: The service is missing or refuses (when starting).
+        """
+        if self._transfer is None:
+            return
+        if not self._transfer.wait_for_service(timeout_sec=5.0):
+            if on:
+                raise SeamScanError(f'profile transfer service {self._transfer.srv_name} '
+                                    'is not available')
+            return
+        response = _wait(self._transfer.call_async(SetBool.Request(data=on)), 5.0)
+        if on and (response is None or not response.success):
+            raise SeamScanError('the profiler did not start its profile transfer'
+                                + (f': {response.message}' if response is not None else ''))
 
     def _run_scan(self, goal_handle, goal: ScanSeam.Goal):
         seam_frame = msg_to_pose(goal.seam_frame)

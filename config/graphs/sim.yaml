@@ -37,6 +37,7 @@ nodes:
     executable: sim_profiler
     parameters:
       rate_hz: 25.0               # 5 profiles per mm at the paper's 5 mm/s scan
+      transfer_on_start: false    # laser_profiler switches the transfer on for each scan
     restart: true
   - name: sim_welder
     executable: sim_welder
@@ -62,6 +63,8 @@ nodes:
     restart: true
   - name: laser_profiler
     executable: laser_profiler
+    parameters:
+      transfer_service: /scancontrol/profile_transfer
     restart: true
   - name: angle_compensation
     executable: angle_compensation
