@@ -79,8 +79,9 @@ class Sequencer(Node):
                               'Wall time a service or action server may take to answer, s.'),
     }
 
-    def __init__(self) -> None:
-        super().__init__('sequencer')
+    def __init__(self, **kwargs) -> None:
+        """Create the node; ``kwargs`` go to :class:`rclpy.node.Node` (e.g. ``context``)."""
+        super().__init__('sequencer', **kwargs)
         for name, (default, low, high, text) in self._FLOAT_PARAMETERS.items():
             self.declare_parameter(name, default, ParameterDescriptor(
                 description=text, floating_point_range=_float_range(low, high)))
