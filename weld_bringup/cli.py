@@ -286,6 +286,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
+    except BrokenPipeError:
+        return 0  # output piped into head & co.
     except CliError as error:
         print(f'weld: error: {error}', file=sys.stderr)
         return 2

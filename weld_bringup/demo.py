@@ -267,5 +267,5 @@ def format_summary(facts: dict) -> str:
     if facts.get('rsi'):
         rsi = facts['rsi']
         lines.append(f'  RSI: max Delay {rsi["max_robot_delay"]}, {rsi["late_replies"]} late '
-                     f'replies, {rsi["link_dropouts"]} drop-outs')
+                     f'replies, {rsi["rsi_stops"]} RSI stops, {rsi["link_gaps"]} packet gaps')
     return '\n'.join(lines)

@@ -24,6 +24,8 @@ from weld_core.frames import Pose
 FEATURE_TOPICS = ('/job/joint_results', '/job/status', '/sim/ground_truth', '/rsi/state',
                   '/laser/profile_features', '/planner/schedule', '/localization/joints')
 PROFILE_TOPIC = '/scancontrol_pointcloud'
+#: The controller's default Timeout (late packets in a row that stop RSI).
+RSI_TIMEOUT_PACKETS = 100
 
 
 _TO_DEG = math.degrees(1.0)
@@ -122,11 +124,14 @@ def _rsi_record(states: list, first_ns: int | None) -> RsiRecord | None:
     t = np.array([(stamp - (first_ns or stamp)) * 1e-9 for stamp, _ in states])
     delay = np.array([s.robot_delay for _, s in states], dtype=float)
     late = np.array([s.late_replies for _, s in states], dtype=float)
-    active = np.array([s.connected and s.rsi_active for _, s in states])
-    # a drop-out: active, then not, while the job still ran
-    timeouts = int(np.count_nonzero(active[:-1] & ~active[1:])) if active.size > 1 else 0
+    connected = np.array([s.connected for _, s in states])
+    # The controller stops RSI (KSS29002) when its late-packet counter reaches Timeout;
+    # a gap in the robot's packets past the bridge's watchdog is counted apart.
+    stopped = delay >= RSI_TIMEOUT_PACKETS
+    rsi_stops = int(np.count_nonzero(~stopped[:-1] & stopped[1:])) + int(stopped[0])
+    gaps = int(np.count_nonzero(connected[:-1] & ~connected[1:])) if connected.size > 1 else 0
     return RsiRecord(time_s=t, robot_delay=delay, late_replies=late,
-                     max_robot_delay=int(delay.max()), timeouts=timeouts,
+                     max_robot_delay=int(delay.max()), rsi_stops=rsi_stops, link_gaps=gaps,
                      malformed_packets=int(states[-1][1].malformed_packets))
 
 

@@ -107,7 +107,8 @@ class RsiRecord:
         robot_delay: The controller's late-packet counter at each sample.
         late_replies: The bridge's count of late or missed replies.
         max_robot_delay: Largest late-packet counter seen.
-        timeouts: Times the link dropped out (RSI stopped or disconnected while active).
+        rsi_stops: Times RSI stopped (KSS29002 after Timeout late packets, or a limit).
+        link_gaps: Times the robot's packets paused past the bridge's watchdog.
         malformed_packets: Malformed datagrams counted by the bridge.
     """
 
@@ -115,7 +116,8 @@ class RsiRecord:
     robot_delay: np.ndarray
     late_replies: np.ndarray
     max_robot_delay: int
-    timeouts: int
+    rsi_stops: int
+    link_gaps: int
     malformed_packets: int
 
 

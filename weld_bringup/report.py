@@ -104,7 +104,8 @@ def summary(record: JobRecord, wall_time_s: float | None = None) -> dict[str, An
            'joints': joints, 'messages_recorded': record.message_count,
            'rsi': None if rsi is None else {'max_robot_delay': rsi.max_robot_delay,
                                             'late_replies': int(rsi.late_replies[-1]),
-                                            'link_dropouts': rsi.timeouts,
+                                            'rsi_stops': rsi.rsi_stops,
+                                            'link_gaps': rsi.link_gaps,
                                             'malformed_packets': rsi.malformed_packets}}
     if wall_time_s is not None:
         out['wall_time_s'] = wall_time_s
@@ -204,7 +205,8 @@ def rsi_plot(record: JobRecord) -> str | None:
     ax.set_xlabel('sim time, s')
     ax.set_ylabel('packets')
     ax.set_title(f'RSI link: max Delay {rsi.max_robot_delay}, '
-                 f'{int(rsi.late_replies[-1])} late replies, {rsi.timeouts} drop-outs',
+                 f'{int(rsi.late_replies[-1])} late replies, {rsi.rsi_stops} RSI stops, '
+                 f'{rsi.link_gaps} packet gaps',
                  fontsize=9)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
