@@ -316,9 +316,10 @@ class Sequencer(Node):
                              f'capture {number}/{len(captures)}: moving to the capture pose',
                              joint_sequence=0, pass_index=0, pass_count=0, progress=0.0)
             self._move_to(capture, settings, state=JobState.LOCALIZING)
-            response = self._call(self._localize, Localize.Request(
-                timeout=self.get_parameter('localize_timeout_s').value), 'localize',
-                                  JobState.LOCALIZING)
+            wait_s = self.get_parameter('localize_timeout_s').value
+            response = self._call(self._localize, Localize.Request(timeout=wait_s), 'localize',
+                                  JobState.LOCALIZING,
+                                  timeout_s=wait_s + self.get_parameter('service_timeout_s').value)
             if not response.success:
                 messages.append(f'capture {number}: {response.message}')
                 continue
@@ -409,7 +410,7 @@ class Sequencer(Node):
             if weld_pass.rescan_after and passes:
                 self._set_status(JobState.SCANNING, f'joint {sequence}: re-scanning after '
                                                     f'pass {done}')
-                rescan = self._measure(sequence, seam_frame, length_mm, settings)
+                rescan = self._measure(sequence, seam_frame, length_mm, settings, rescan=True)
                 self._set_status(JobState.PLANNING, f'joint {sequence}: re-planning')
                 schedule = self._plan_passes(_with_fill(scan.features, rescan.features),
                                              procedure_file, done)
@@ -418,18 +419,23 @@ class Sequencer(Node):
         self._set_status(progress=job_progress(index + 1, count, 0, 0))
 
     def _measure(self, sequence: int, seam_frame: Pose, length_mm: float,
-                 settings: JobSettings):
+                 settings: JobSettings, rescan: bool = False):
         origin = translate_in_frame(seam_frame, seam_frame,
                                     np.array([0.0, -settings.overscan_mm, 0.0]))
+        # the first scan measures the groove both ways (IQR per direction); a re-scan
+        # only measures the fill, one way at the inspection speed
+        speed = settings.inspection_speed_mm_s if rescan else settings.scan_speed_mm_s
         scan = self._scan_seam(sequence, origin, length_mm + 2.0 * settings.overscan_mm,
-                               settings.scan_speed_mm_s, settings, 'measuring scan')
+                               speed, settings, 're-scan' if rescan else 'measuring scan',
+                               single_pass=rescan)
         return scan
 
     def _scan_seam(self, sequence: int, origin: Pose, length_mm: float, speed_mm_s: float,
-                   settings: JobSettings, what: str):
+                   settings: JobSettings, what: str, single_pass: bool = False):
         goal = ScanSeam.Goal(joint_sequence=sequence, seam_frame=pose_to_msg(origin),
                              scan_length=length_mm * MM, speed=speed_mm_s * MM,
-                             profile_spacing=settings.profile_spacing_mm * MM)
+                             profile_spacing=settings.profile_spacing_mm * MM,
+                             single_pass=single_pass)
         expected_s = length_mm / speed_mm_s
         result = self._action(self._scan, goal, what, JobState.SCANNING,
                               timeout_s=30.0 + 4.0 * expected_s)
@@ -526,9 +532,10 @@ class Sequencer(Node):
                 return None
         return future.result()
 
-    def _call(self, client, request, what: str, state: JobState):
+    def _call(self, client, request, what: str, state: JobState,
+              timeout_s: float | None = None):
         self._check_abort()
-        timeout = self.get_parameter('service_timeout_s').value
+        timeout = timeout_s or self.get_parameter('service_timeout_s').value
         if not client.wait_for_service(timeout_sec=timeout):
             raise JobError(state, f'service {client.srv_name} ({what}) is not available after '
                                   f'{timeout:.0f} s', joint_fatal=True)

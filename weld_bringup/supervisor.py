@@ -16,6 +16,7 @@ stderr lines; ``required`` nodes stop the graph, others may be restarted.
 
 from __future__ import annotations
 
+import ctypes
 import os
 import signal
 import subprocess
@@ -73,6 +74,23 @@ class NodeExit:
         return '\n'.join(lines)
 
 
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> None:
+    """In the child before exec: get SIGINT when the supervisor dies, even by SIGKILL.
+
+    Without it a killed supervisor would leave the whole graph running (a
+    simulated robot still streaming, a bridge still answering). Linux only; a
+    no-op elsewhere.
+    """
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGINT)
+    except (OSError, AttributeError):
+        pass
+
+
 class _Process:
     def __init__(self, spec: NodeSpec, command: list[str], env: dict[str, str],
                  log_path: Path | None, emit: Callable[[str, str], None]) -> None:
@@ -94,7 +112,7 @@ class _Process:
             self._log = open(self.log_path, 'a', encoding='utf-8', buffering=1)
         self.popen = subprocess.Popen(self.command, env=self.env, stdout=subprocess.PIPE,
                                       stderr=subprocess.PIPE, stdin=subprocess.DEVNULL,
-                                      start_new_session=True)
+                                      start_new_session=True, preexec_fn=_die_with_parent)
         self.reported = False
         self.threads = [threading.Thread(target=self._pump, args=(self.popen.stdout, False),
                                          daemon=True),

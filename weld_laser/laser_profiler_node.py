@@ -341,7 +341,7 @@ class LaserProfilerNode(Node):
             raise SeamScanError('the RSI bridge action /rsi/move_linear is not available')
         self._move_to(goal_handle, start, self.get_parameter('approach_speed_mm_s').value)
         legs = [(end, 1)]
-        if self.get_parameter('both_directions').value:
+        if self.get_parameter('both_directions').value and not goal.single_pass:
             legs.append((start, -1))
         with self._lock:
             self._recording = []
