@@ -77,12 +77,13 @@ class FakeCell(Node):
         self.plans.append(request)
         if 'planner_silent' in self.faults:
             time.sleep(4.0)
-        if 'wps_refused' in self.faults:
+        if 'wps_refused' in self.faults or ('replan_refused' in self.faults
+                                            and request.completed_passes > 0):
             response.success = False
             response.message = 'heat input 2.1 kJ/mm above the WPS limit 1.8'
             return response
         response.success = True
-        remaining = 2 - request.completed_passes
+        remaining = 3 - request.completed_passes
         for index in range(request.completed_passes + 1, request.completed_passes + 1 + remaining):
             weld_pass = WeldPass(index=index, layer=index, pass_in_layer=1,
                                  wire_feed_speed=0.07663, travel_speed=0.005, current=144.0,
@@ -184,9 +185,9 @@ def run_job(ros_context, faults=frozenset(), timeout_s=60.0, parameters=()):
 def test_whole_job_in_order(ros_context):
     result, cell, statuses = run_job(ros_context)
     assert result.success, result.message
-    assert (result.joints_completed, result.passes_completed) == (2, 4)
+    assert (result.joints_completed, result.passes_completed) == (2, 6)
     # arc on and off around every pass, off at the end
-    assert cell.arc_calls == [True, False] * 4
+    assert cell.arc_calls == [True, False] * 6
     # re-planning after pass 1 keeps the geometry of the first scan, takes the fill
     replans = [p for p in cell.plans if p.completed_passes == 1]
     assert replans and replans[0].groove.root_offset.value == pytest.approx(0.003)
@@ -196,7 +197,9 @@ def test_whole_job_in_order(ros_context):
         assert state in states
     # a weaving weld move at the pass's travel speed
     welds = [goal for _, goal in cell.moves if goal.weave_width > 0]
-    assert len(welds) == 4 and all(math.isclose(g.speed, 0.005) for g in welds)
+    assert len(welds) == 6 and all(math.isclose(g.speed, 0.005) for g in welds)
+    # re-scans after layers 1 and 2, none before the cap (layer 3)
+    assert [p.completed_passes for p in cell.plans] == [0, 1, 2, 0, 1, 2]
     assert all(math.isclose(g.weave_width, 0.002) for g in welds)
 
 
@@ -233,3 +236,10 @@ def test_rsi_link_lost_mid_pass_takes_the_arc_off_and_ends_the_job(ros_context):
     # no further move after the link was lost (no retract without a link)
     assert all(t <= cell.fault_time + 0.05 for t, _ in cell.moves)
     assert result.joints_completed == 0
+
+
+def test_refused_replan_welds_on_with_the_current_plan(ros_context):
+    result, cell, statuses = run_job(ros_context, {'replan_refused'})
+    assert result.success, result.message
+    assert result.passes_completed == 6
+    assert any('re-plan after pass 1 refused' in e for e in statuses[-1].errors)

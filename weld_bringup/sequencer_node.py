@@ -407,13 +407,28 @@ class Sequencer(Node):
             done += 1
             self._passes_completed += 1
             record.passes_completed = done
-            if weld_pass.rescan_after and passes:
+            cap_layer = max(p.layer for p in schedule.passes)
+            if weld_pass.rescan_after and passes and (passes[0].layer < cap_layer
+                                                      or passes[0].pass_in_layer == 1):
+                # re-plan up to the start of the cap; a cap once begun is welded as
+                # planned (its beads stand above the top, no groove left to measure)
                 self._set_status(JobState.SCANNING, f'joint {sequence}: re-scanning after '
                                                     f'pass {done}')
                 rescan = self._measure(sequence, seam_frame, length_mm, settings, rescan=True)
                 self._set_status(JobState.PLANNING, f'joint {sequence}: re-planning')
-                schedule = self._plan_passes(_with_fill(scan.features, rescan.features),
-                                             procedure_file, done)
+                try:
+                    schedule = self._plan_passes(_with_fill(scan.features, rescan.features),
+                                                 procedure_file, done)
+                except JobError as error:
+                    if error.joint_fatal:
+                        raise
+                    # a half-welded joint is not abandoned over a re-plan: the current
+                    # plan still holds, so weld on with it and say so
+                    warning = f'joint {sequence}: re-plan after pass {done} refused, ' \
+                              f'welding on with the current plan ({error})'
+                    self.get_logger().warn(warning)
+                    self._errors.append(warning)
+                    continue
                 passes = list(schedule.passes)
                 record.passes_planned = done + len(passes)
         self._set_status(progress=job_progress(index + 1, count, 0, 0))
