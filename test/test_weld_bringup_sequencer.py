@@ -242,4 +242,4 @@ def test_refused_replan_welds_on_with_the_current_plan(ros_context):
     result, cell, statuses = run_job(ros_context, {'replan_refused'})
     assert result.success, result.message
     assert result.passes_completed == 6
-    assert any('re-plan after pass 1 refused' in e for e in statuses[-1].errors)
+    assert any('re-plan after pass 1 failed' in e for e in statuses[-1].errors)

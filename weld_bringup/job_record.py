@@ -121,7 +121,8 @@ def read_job_record(bag_path: Path | str) -> JobRecord:
 def _rsi_record(states: list, first_ns: int | None) -> RsiRecord | None:
     if not states:
         return None
-    t = np.array([(stamp - (first_ns or stamp)) * 1e-9 for stamp, _ in states])
+    origin = states[0][0] if first_ns is None else first_ns
+    t = np.array([(stamp - origin) * 1e-9 for stamp, _ in states])
     delay = np.array([s.robot_delay for _, s in states], dtype=float)
     late = np.array([s.late_replies for _, s in states], dtype=float)
     connected = np.array([s.connected for _, s in states])

@@ -389,6 +389,8 @@ class Sequencer(Node):
         scan = self._measure(sequence, seam_frame, length_mm, settings)
         record.seam_frame = pose_to_msg(seam_frame)
         record.groove = scan.features
+        record.message = 'measured; welding'
+        self._publish_record(record)  # so a job stopped half-way still shows the joint
 
         self._set_status(JobState.PLANNING, f'joint {sequence}: planning')
         schedule = self._plan_passes(scan.features, procedure_file, 0)
@@ -407,6 +409,8 @@ class Sequencer(Node):
             done += 1
             self._passes_completed += 1
             record.passes_completed = done
+            record.message = f'{done} pass(es) welded'
+            self._publish_record(record)
             cap_layer = max(p.layer for p in schedule.passes)
             if weld_pass.rescan_after and passes and (passes[0].layer < cap_layer
                                                       or passes[0].pass_in_layer == 1):
@@ -414,17 +418,18 @@ class Sequencer(Node):
                 # planned (its beads stand above the top, no groove left to measure)
                 self._set_status(JobState.SCANNING, f'joint {sequence}: re-scanning after '
                                                     f'pass {done}')
-                rescan = self._measure(sequence, seam_frame, length_mm, settings, rescan=True)
-                self._set_status(JobState.PLANNING, f'joint {sequence}: re-planning')
                 try:
+                    rescan = self._measure(sequence, seam_frame, length_mm, settings,
+                                           rescan=True)
+                    self._set_status(JobState.PLANNING, f'joint {sequence}: re-planning')
                     schedule = self._plan_passes(_with_fill(scan.features, rescan.features),
                                                  procedure_file, done)
                 except JobError as error:
                     if error.joint_fatal:
                         raise
-                    # a half-welded joint is not abandoned over a re-plan: the current
-                    # plan still holds, so weld on with it and say so
-                    warning = f'joint {sequence}: re-plan after pass {done} refused, ' \
+                    # a half-welded joint is not abandoned over a re-scan or re-plan: the
+                    # current plan still holds, so weld on with it and say so
+                    warning = f'joint {sequence}: re-plan after pass {done} failed, ' \
                               f'welding on with the current plan ({error})'
                     self.get_logger().warn(warning)
                     self._errors.append(warning)
@@ -438,11 +443,10 @@ class Sequencer(Node):
         origin = translate_in_frame(seam_frame, seam_frame,
                                     np.array([0.0, -settings.overscan_mm, 0.0]))
         # the first scan measures the groove both ways (IQR per direction); a re-scan
-        # only measures the fill, one way at the inspection speed
-        speed = settings.inspection_speed_mm_s if rescan else settings.scan_speed_mm_s
+        # only measures the fill, one way
         scan = self._scan_seam(sequence, origin, length_mm + 2.0 * settings.overscan_mm,
-                               speed, settings, 're-scan' if rescan else 'measuring scan',
-                               single_pass=rescan)
+                               settings.scan_speed_mm_s, settings,
+                               're-scan' if rescan else 'measuring scan', single_pass=rescan)
         return scan
 
     def _scan_seam(self, sequence: int, origin: Pose, length_mm: float, speed_mm_s: float,
