@@ -31,7 +31,7 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from weld_bringup.job import (JobError, JobSettings, JobState, above, along_wire, job_progress,
-                              translate_in_frame)
+                              seam_frame_from_line, translate_in_frame)
 from weld_core.conversions import msg_to_point, msg_to_pose, pose_to_msg, pose_to_stamped
 from weld_core.frames import Pose
 from weld_core.node_runner import run_node
@@ -381,12 +381,20 @@ class Sequencer(Node):
         record.error_about_x = compensation.error_about_x
         record.error_about_y = compensation.error_about_y
         record.error_about_z = compensation.error_about_z
-        seam_frame = msg_to_pose(compensation.seam_frame)
+        corrected = msg_to_pose(compensation.seam_frame)
+        # The corrected axes, placed at the seam start the inspection found (root middle).
+        scan_frame = Pose(msg_to_point(inspection.features.start_point), corrected.quaternion_xyzw)
 
         # Measuring scan along the corrected seam.
         self._set_status(JobState.SCANNING, f'joint {sequence}: measuring the groove')
         length_mm = inspection.features.length / MM
-        scan = self._measure(sequence, seam_frame, length_mm, settings)
+        scan = self._measure(sequence, scan_frame, length_mm, settings)
+        # {S} for welding: origin at the measured seam start, Y along the measured
+        # seam line, Z the corrected plate normal.
+        seam_frame = seam_frame_from_line(msg_to_point(scan.features.start_point),
+                                          msg_to_point(scan.features.end_point),
+                                          corrected.rotation[:, 2])
+        length_mm = scan.features.length / MM
         record.seam_frame = pose_to_msg(seam_frame)
         record.groove = scan.features
         record.message = 'measured; welding'
