@@ -143,6 +143,7 @@ class FakeCell(Node):
         result.features.thickness.value = 0.01
         result.features.thickness.samples = 100
         result.features.root_offset.value = 0.003
+        result.features.root_offset.samples = 50
         return result
 
 

@@ -70,7 +70,7 @@ class JobSettings:
     move_acceleration_mm_s2: float = 200.0
     clearance_mm: float = 40.0
     retract_mm: float = 30.0
-    inspection_speed_mm_s: float = 20.0
+    inspection_speed_mm_s: float = 10.0
     scan_speed_mm_s: float = 5.0
     profile_spacing_mm: float = 1.0
     overscan_mm: float = 15.0

@@ -61,7 +61,7 @@ class Sequencer(Node):
         'move_acceleration_mm_s2': (200.0, 10.0, 2000.0, 'Acceleration of every move, mm/s^2.'),
         'clearance_mm': (40.0, 5.0, 200.0, 'Height above the joint for free moves, mm.'),
         'retract_mm': (30.0, 5.0, 100.0, 'Retract along the wire after a pass, mm.'),
-        'inspection_speed_mm_s': (20.0, 1.0, 100.0, 'Speed of the inspection scan, mm/s.'),
+        'inspection_speed_mm_s': (10.0, 1.0, 100.0, 'Speed of the inspection scan, mm/s.'),
         'scan_speed_mm_s': (5.0, 0.5, 50.0, 'Speed of the measuring scan (paper: 5), mm/s.'),
         'profile_spacing_mm': (1.0, 0.1, 10.0, 'Profile spacing of the scans (paper: 1), mm.'),
         'overscan_mm': (15.0, 0.0, 100.0, 'Scan beyond each end of the joint, mm.'),
@@ -70,6 +70,8 @@ class Sequencer(Node):
                                '{W}, mm.'),
         'max_joint_length_mm': (520.0, 50.0, 2000.0, 'Length searched for the joint end, mm.'),
         'weave_frequency_hz': (1.0, 0.1, 10.0, 'Weave frequency of weaving passes, Hz.'),
+        'run_in_mm': (2.0, 0.0, 20.0,
+                      'Each pass starts and ends this far inside the measured seam ends, mm.'),
         'touch_standoff_mm': (15.0, 2.0, 60.0,
                               'Wire-tip height above the marker origin where touch sensing '
                               'starts, mm.'),
@@ -429,6 +431,9 @@ class Sequencer(Node):
                 try:
                     rescan = self._measure(sequence, seam_frame, length_mm, settings,
                                            rescan=True)
+                    fill = rescan.features.root_offset
+                    if fill.samples == 0 or not fill.value > 0.0:
+                        raise JobError(JobState.SCANNING, 'the re-scan measured no fill')
                     self._set_status(JobState.PLANNING, f'joint {sequence}: re-planning')
                     schedule = self._plan_passes(_with_fill(scan.features, rescan.features),
                                                  procedure_file, done)
@@ -482,8 +487,13 @@ class Sequencer(Node):
         return response.schedule
 
     def _weld_pass(self, seam_frame: Pose, marker: Pose, weld_pass, settings: JobSettings) -> float:
-        start = seam_frame @ msg_to_pose(weld_pass.start_pose)
-        end = seam_frame @ msg_to_pose(weld_pass.end_pose)
+        # strike and stop the arc a little inside the joint: the measured ends are
+        # good to a millimetre or so, and there are no run-on or run-off tabs
+        run_in = self.get_parameter('run_in_mm').value
+        start = seam_frame @ translate_in_frame(msg_to_pose(weld_pass.start_pose), Pose(),
+                                                np.array([0.0, run_in, 0.0]))
+        end = seam_frame @ translate_in_frame(msg_to_pose(weld_pass.end_pose), Pose(),
+                                              np.array([0.0, -run_in, 0.0]))
         approach = along_wire(start, -settings.retract_mm)
         self._move_to(above(approach, seam_frame, settings.clearance_mm), settings)
         self._move_to(approach, settings)

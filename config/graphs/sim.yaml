@@ -25,6 +25,7 @@ nodes:
       rsi_config: $(config)/rsi/sim/RSI_EthernetConfig_relative.xml
       correction_mode: relative
       max_offset_deg: 180.0       # the torch turns more than 90 deg from the start pose
+      max_real_time_factor: 6.0   # the profiler pipeline keeps up to about 6-10x
       clock_every_n_cycles: 5     # /clock every 20 ms of sim time
       pose_every_n_cycles: 5      # /sim/tcp_pose_true every 20 ms
     required: true
