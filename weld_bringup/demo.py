@@ -93,7 +93,7 @@ def run_job(options: DemoOptions, say=print) -> tuple[int, Path]:
         DemoError: The graph did not come up or the job could not start.
     """
     import rclpy
-    from rclpy.action import ActionClient
+    from weld_core.action_client import ThreadSafeActionClient
     from rclpy.executors import MultiThreadedExecutor
     from rclpy.parameter import Parameter
 
@@ -141,7 +141,7 @@ def run_job(options: DemoOptions, say=print) -> tuple[int, Path]:
         recorder = BagRecorder(node, run_dir / 'bag')
         recorder.start()
         time.sleep(1.0)  # let the recorder subscribe to the latched topics first
-        client = ActionClient(node, RunJob, '/sequencer/run_job')
+        client = ThreadSafeActionClient(node, RunJob, '/sequencer/run_job')
         if not client.wait_for_server(timeout_sec=30.0):
             raise DemoError('the sequencer does not serve /sequencer/run_job')
         last = {'line': ''}

@@ -25,7 +25,7 @@ from action_msgs.msg import GoalStatus
 from geometry_msgs.msg import Vector3
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
-from rclpy.action import ActionClient, ActionServer, CancelResponse, GoalResponse
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from std_srvs.srv import Trigger
@@ -34,6 +34,7 @@ from weld_bringup.job import (JobError, JobSettings, JobState, above, along_wire
                               seam_frame_from_line, translate_in_frame)
 from weld_core.conversions import msg_to_point, msg_to_pose, pose_to_msg, pose_to_stamped
 from weld_core.frames import Pose
+from weld_core.action_client import ThreadSafeActionClient
 from weld_core.node_runner import run_node
 from weld_core.qos import RECORD_QOS, STATE_QOS
 from weld_interfaces.action import MoveLinear, RunJob, ScanSeam, TouchSense
@@ -116,10 +117,12 @@ class Sequencer(Node):
         self._plan = self.create_client(PlanSchedule, '/planner/plan', callback_group=self._group)
         self._set_arc = self.create_client(SetArc, '/welder/set_arc', callback_group=self._group)
         self._rsi_stop = self.create_client(Trigger, '/rsi/stop', callback_group=self._group)
-        self._move = ActionClient(self, MoveLinear, '/rsi/move_linear', callback_group=self._group)
-        self._touch = ActionClient(self, TouchSense, '/touch_sensing/touch_sense',
-                                   callback_group=self._group)
-        self._scan = ActionClient(self, ScanSeam, '/laser/scan_seam', callback_group=self._group)
+        self._move = ThreadSafeActionClient(self, MoveLinear, '/rsi/move_linear',
+                                            callback_group=self._group)
+        self._touch = ThreadSafeActionClient(self, TouchSense, '/touch_sensing/touch_sense',
+                                             callback_group=self._group)
+        self._scan = ThreadSafeActionClient(self, ScanSeam, '/laser/scan_seam',
+                                            callback_group=self._group)
         self.create_subscription(RobotState, '/rsi/state', self._on_robot_state, STATE_QOS,
                                  callback_group=self._group)
         self._server = ActionServer(self, RunJob, '/sequencer/run_job', self._execute,
@@ -582,7 +585,7 @@ class Sequencer(Node):
                            joint_fatal=True)
         return response
 
-    def _action(self, client: ActionClient, goal, what: str, state: JobState,
+    def _action(self, client: ThreadSafeActionClient, goal, what: str, state: JobState,
                 timeout_s: float, feedback_callback=None):
         self._check_abort()
         server_timeout = self.get_parameter('service_timeout_s').value

@@ -32,7 +32,7 @@ import rclpy.logging
 import yaml
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
-from rclpy.action import ActionClient, ActionServer, CancelResponse, GoalResponse
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
@@ -44,6 +44,7 @@ from weld_core.conversions import (ConversionError, msg_to_pose, pointcloud2_to_
                                    pose_to_stamped, stamp_to_seconds)
 from weld_core.errors import WeldError
 from weld_core.frames import Pose
+from weld_core.action_client import ThreadSafeActionClient
 from weld_core.node_runner import run_node
 from weld_core.qos import LATCHED_QOS, SENSOR_QOS, STATE_QOS
 from weld_interfaces.action import MoveLinear, ScanSeam
@@ -89,15 +90,15 @@ class LaserProfilerNode(Node):
                                  SENSOR_QOS, callback_group=self._group)
         self.create_subscription(PoseStamped, '/rsi/tcp_pose', self._on_tcp_pose, STATE_QOS,
                                  callback_group=self._group)
-        self._move = ActionClient(self, MoveLinear, '/rsi/move_linear',
-                                  callback_group=self._group)
+        self._move = ThreadSafeActionClient(self, MoveLinear, '/rsi/move_linear',
+                                            callback_group=self._group)
         transfer = self.get_parameter('transfer_service').value
         self._transfer = (self.create_client(SetBool, transfer, callback_group=self._group)
                           if transfer else None)
         self._server = ActionServer(self, ScanSeam, '/laser/scan_seam', self._execute,
                                     goal_callback=self._on_goal,
                                     cancel_callback=lambda _: CancelResponse.ACCEPT,
-                                    callback_group=self._group)
+                                              callback_group=self._group)
 
     # --- parameters --------------------------------------------------------------
     def _declare_parameters(self) -> None:

@@ -23,7 +23,7 @@ import numpy as np
 from geometry_msgs.msg import Point, PoseStamped
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
-from rclpy.action import ActionClient, ActionServer, CancelResponse, GoalResponse
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from weld_interfaces.action import MoveLinear, TouchSense
@@ -32,6 +32,7 @@ from weld_interfaces.msg import WelderState
 from weld_core.conversions import ConversionError, msg_to_pose, pose_to_stamped
 from weld_core.errors import ConfigError, WeldError
 from weld_core.frames import Pose, kuka_abc_to_matrix, matrix_to_kuka_abc
+from weld_core.action_client import ThreadSafeActionClient
 from weld_core.node_runner import run_node
 from weld_core.qos import STATE_QOS
 from weld_core.units import MM_PER_M
@@ -102,14 +103,14 @@ class TouchSensingNode(Node):
         self._state_stamp_ns = 0
         self.create_subscription(WelderState, '/welder/state', self._on_welder, STATE_QOS,
                                  callback_group=self._group)
-        self._move = ActionClient(self, MoveLinear, '/rsi/move_linear',
-                                  callback_group=self._group)
+        self._move = ThreadSafeActionClient(self, MoveLinear, '/rsi/move_linear',
+                                            callback_group=self._group)
         self._busy = threading.Lock()
         self._server = ActionServer(self, TouchSense, '/touch_sensing/touch_sense',
                                     execute_callback=self._execute,
                                     goal_callback=self._on_goal,
                                     cancel_callback=lambda _: CancelResponse.ACCEPT,
-                                    callback_group=self._group)
+                                              callback_group=self._group)
 
     # --- parameters ---------------------------------------------------------------
 
