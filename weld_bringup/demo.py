@@ -182,6 +182,7 @@ def run_job(options: DemoOptions, say=print) -> tuple[int, Path]:
                 break
         if outcome['error'] is not None:
             say(f'weld demo: {outcome["error"]}')
+        time.sleep(1.5)  # let the last status and records reach the bag
     except KeyboardInterrupt:
         outcome['error'] = 'interrupted'
         say('weld demo: interrupted; stopping the cell')

@@ -33,7 +33,8 @@ from weld_sim.node_common import pose_from_msg, start_sim_node
 from weld_sim.params import Param
 from weld_sim.welder_model import PAPER_DEPOSITION_COEFFICIENT, WelderModel, WelderSpec
 
-_MAX_STEP_S = 0.1   # a longer gap between poses (a stall, a pause) deposits as one step
+_MAX_STEP_S = 1.0   # poses dropped under load: the metal of the gap is spread over its path;
+                    # only a gap longer than this (a stall) is cut short
 
 
 class SimWelderNode(Node):
