@@ -13,6 +13,7 @@ import yaml
 
 from weld_bringup.bag import bag_info
 from weld_bringup.demo import CONFIG_DIR, DemoOptions, run_job
+from weld_scheduler.wps import load_procedure
 
 pytestmark = pytest.mark.slow
 
@@ -41,13 +42,14 @@ def test_every_pass_welded_and_the_groove_filled(short_job):
     assert joint['passes_completed'] == joint['passes_planned'] >= 3
     schedule = yaml.safe_load((run_dir / 'joint_1' / 'schedule.yaml').read_text())
     assert len(schedule['passes']) == joint['passes_planned']
-    # The groove is full: the deposited cross-section (the simulation's truth)
-    # matches what the planner meant to put in, the groove plus the
-    # reinforcement, within 10 %.
+    # The groove is full (the simulation's truth): more metal than the open
+    # groove, and the fill at the seam middle stands at the top surface plus
+    # the procedure's reinforcement, within 1 mm.
     fill = joint['fill']
+    reinforcement_mm = load_procedure(CONFIG_DIR / 'wps' / 'paper_table_3_8.yaml').reinforcement_mm
     assert fill['deposited_area_mm2'] >= fill['groove_area_mm2']
-    assert fill['deposited_area_mm2'] == pytest.approx(schedule['planned_area_mm2'], rel=0.10)
-    assert fill['fill_height_mm'] >= fill['thickness_mm']
+    assert fill['fill_height_mm'] == pytest.approx(fill['thickness_mm'] + reinforcement_mm,
+                                                   abs=1.0)
 
 
 def test_measured_groove_close_to_the_truth(short_job):
@@ -67,9 +69,10 @@ def test_no_rsi_timeout_and_a_readable_record(short_job):
     assert summary['rsi']['max_robot_delay'] < 100
     info = bag_info(run_dir / 'bag')
     assert info.state == 'closed'
+    recorded = {topic.name for topic in info.topics}
     for topic in ('/job/status', '/job/joint_results', '/scancontrol_pointcloud',
                   '/rsi/state', '/planner/schedule', '/sim/ground_truth'):
-        assert topic in info.topics, topic
+        assert topic in recorded, topic
     report = (run_dir / 'report.html').read_text()
     assert report.count('data:image/png;base64,') >= 4
     assert 'http://' not in report and 'https://' not in report  # works offline

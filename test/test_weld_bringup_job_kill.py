@@ -58,7 +58,7 @@ def test_sigkill_mid_job_leaves_a_readable_bag(tmp_path):
     bag = run_dir / 'bag'
     info = bag_info(bag)
     assert info.state != 'closed'
-    assert info.message_count > 0 and '/job/status' in info.topics
+    assert info.message_count > 0 and '/job/status' in {t.name for t in info.topics}
     result = subprocess.run([sys.executable, '-m', 'weld_bringup.cli', 'bag', 'info', str(bag)],
                             env=child_env(), capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stderr
