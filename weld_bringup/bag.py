@@ -49,6 +49,7 @@ from rosbags.rosbag2.metadata import dump_qos_v9, parse_qos
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from weld_core.errors import WeldError
+from weld_core.files import write_text_atomic
 
 #: rosbag2 metadata version written (Jazzy's BagMetadata::version).
 METADATA_VERSION = 9
@@ -310,17 +311,8 @@ def _metadata_dict(files: Sequence[_FileStats], topics: dict[str, tuple[str, tup
     }}
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f'.{path.name}.tmp')
-    with open(tmp, 'w', encoding='utf-8') as stream:
-        stream.write(text)
-        stream.flush()
-        os.fsync(stream.fileno())
-    os.replace(tmp, path)
-
-
 def _dump_metadata(path: Path, metadata: dict) -> None:
-    _write_atomic(path / METADATA_FILE,
+    write_text_atomic(path / METADATA_FILE,
                   yaml.safe_dump(metadata, sort_keys=False, default_flow_style=False))
 
 

@@ -10,13 +10,14 @@ error), and the calibration written in the YAML that
 from __future__ import annotations
 
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
 import numpy as np
 import yaml
+
+from weld_core.files import write_text_atomic
 
 from weld_localization.errors import CalibrationError, ImageReadError
 
@@ -215,21 +216,7 @@ def camera_info_yaml(calibration: CameraCalibration) -> str:
     return yaml.safe_dump(document, sort_keys=False, default_flow_style=None)
 
 
-def write_text_atomically(path: str | os.PathLike, text: str) -> None:
-    """Write a file via a temporary file in the same folder and a rename (never half-written)."""
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(prefix=f'.{target.name}.', dir=target.parent)
-    try:
-        with os.fdopen(handle, 'w') as stream:
-            stream.write(text)
-            stream.flush()
-            os.fsync(stream.fileno())
-        os.replace(temporary, target)
-    except BaseException:
-        if os.path.exists(temporary):
-            os.unlink(temporary)
-        raise
+write_text_atomically = write_text_atomic  # the shared atomic writer
 
 
 def write_camera_info(path: str | os.PathLike, calibration: CameraCalibration) -> None:

@@ -9,14 +9,13 @@ from __future__ import annotations
 import csv
 import io
 import math
-import os
-import tempfile
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 import yaml
 
+from weld_core.files import write_text_atomic
 from weld_core.errors import GeometryError
 from weld_core.groove import VGroove
 from weld_scheduler.errors import GrooveFileError
@@ -164,25 +163,7 @@ def schedule_csv(schedule: Schedule) -> str:
     return out.getvalue()
 
 
-def write_atomic(path: str | Path, text: str) -> Path:
-    """Write text to a file atomically (temporary file, fsync, rename).
-
-    Args:
-        path: Target file; its folder must exist.
-    """
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f'.{path.name}.', dir=path.parent)
-    try:
-        with os.fdopen(fd, 'w', encoding='utf-8') as handle:
-            handle.write(text)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+write_atomic = write_text_atomic  # the shared atomic writer (weld_core.files)
 
 
 def write_schedule_files(schedule: Schedule, folder: str | Path,
