@@ -19,8 +19,7 @@ import math
 import sys
 from pathlib import Path
 
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.clock import Clock, ClockType
@@ -32,6 +31,7 @@ from std_srvs.srv import Trigger
 from weld_core.conversions import ConversionError, msg_to_pose, msg_to_vector, seconds_to_stamp
 from weld_core.errors import WeldError
 from weld_core.node_runner import run_node
+from weld_core.parameters import declare_ranged
 from weld_core.qos import COMMAND_QOS, STATE_QOS
 from weld_core.units import MM_PER_M
 from weld_interfaces.action import MoveLinear
@@ -130,15 +130,7 @@ class RsiBridgeNode(Node):
 
     def _declare_parameters(self) -> None:
         def declare(name, default, description, read_only=False, value_range=None):
-            descriptor = ParameterDescriptor(description=description, read_only=read_only)
-            if value_range is not None:
-                if isinstance(default, float):
-                    descriptor.floating_point_range = [FloatingPointRange(
-                        from_value=float(value_range[0]), to_value=float(value_range[1]))]
-                else:
-                    descriptor.integer_range = [IntegerRange(
-                        from_value=int(value_range[0]), to_value=int(value_range[1]), step=1)]
-            self.declare_parameter(name, default, descriptor)
+            declare_ranged(self, name, default, description, read_only, value_range)
 
         declare('rsi_config', DEFAULT_CONFIG, 'path of the RSI_EthernetConfig.xml the controller uses',
                 read_only=True)

@@ -18,8 +18,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -30,6 +29,7 @@ from std_srvs.srv import Trigger
 
 from weld_core.conversions import seconds_to_stamp
 from weld_core.node_runner import run_node
+from weld_core.parameters import declare_ranged
 from weld_core.qos import CLOCK_QOS, LATCHED_QOS, STATE_QOS
 from weld_rsi_bridge.conversions import frame_to_stamped
 from weld_rsi_bridge.protocol import load_rsi_config
@@ -88,15 +88,7 @@ class SimRobotNode(Node):
         self._declared_names = []
 
         def declare(name, default, description, read_only=True, value_range=None):
-            descriptor = ParameterDescriptor(description=description, read_only=read_only)
-            if value_range is not None:
-                if isinstance(default, float):
-                    descriptor.floating_point_range = [FloatingPointRange(
-                        from_value=float(value_range[0]), to_value=float(value_range[1]))]
-                else:
-                    descriptor.integer_range = [IntegerRange(
-                        from_value=int(value_range[0]), to_value=int(value_range[1]), step=1)]
-            self.declare_parameter(name, default, descriptor)
+            declare_ranged(self, name, default, description, read_only, value_range)
             self._declared_names.append(name)
 
         declare('rsi_config', DEFAULT_CONFIG, 'RSI_EthernetConfig.xml of the controller')
