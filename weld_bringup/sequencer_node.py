@@ -71,7 +71,7 @@ class Sequencer(Node):
                                '{W}, mm.'),
         'max_joint_length_mm': (520.0, 50.0, 2000.0, 'Length searched for the joint end, mm.'),
         'weave_frequency_hz': (1.0, 0.1, 10.0, 'Weave frequency of weaving passes, Hz.'),
-        'run_in_mm': (2.0, 0.0, 20.0,
+        'run_in_mm': (5.0, 0.0, 20.0,
                       'Each pass starts and ends this far inside the measured seam ends, mm.'),
         'touch_standoff_mm': (15.0, 2.0, 60.0,
                               'Wire-tip height above the marker origin where touch sensing '
