@@ -568,7 +568,8 @@ class Sequencer(Node):
         future.add_done_callback(lambda _f: event.set())
         deadline = time.monotonic() + timeout_s
         while not event.wait(0.05):
-            if time.monotonic() > deadline:
+            # on shutdown (Ctrl-C, the supervisor gone) stop waiting, so the node can exit
+            if time.monotonic() > deadline or not self.context.ok():
                 return None
         return future.result()
 

@@ -410,7 +410,8 @@ class LaserProfilerNode(Node):
             goal_handle.publish_feedback(fb)
 
         timeout = self.get_parameter('move_timeout_s').value
-        handle = _wait(self._move.send_goal_async(goal, feedback_callback=feedback), timeout)
+        handle = _wait(self._move.send_goal_async(goal, feedback_callback=feedback), timeout,
+                       self.context)
         if handle is None or not handle.accepted:
             raise SeamScanError('move_linear rejected or did not answer the goal')
         result_future = handle.get_result_async()
@@ -421,9 +422,10 @@ class LaserProfilerNode(Node):
                 raise _Cancelled()
             threading.Event().wait(0.05)
             waited += 0.05
-            if waited > timeout:
-                _wait(handle.cancel_goal_async(), 5.0)
-                raise SeamScanError(f'move_linear did not finish within {timeout:.0f} s')
+            if waited > timeout or not self.context.ok():
+                _wait(handle.cancel_goal_async(), 5.0, self.context)
+                raise SeamScanError(f'move_linear did not finish within {timeout:.0f} s'
+                                    if self.context.ok() else 'shutting down')
         move = result_future.result().result
         if not move.success:
             raise SeamScanError(f'move_linear failed: {move.message}')
@@ -433,12 +435,17 @@ class _Cancelled(Exception):
     """The scan goal was cancelled."""
 
 
-def _wait(future, timeout_s: float):
-    """Wait for a future completed by another executor thread; its result or None."""
+def _wait(future, timeout_s: float, context=None):
+    """Wait for a future completed by another executor thread; its result or None.
+
+    Gives up early when ``context`` shuts down, so the node can exit.
+    """
     event = threading.Event()
     future.add_done_callback(lambda _: event.set())
-    if not event.wait(timeout_s):
-        return None
+    deadline = time.monotonic() + timeout_s
+    while not event.wait(min(0.1, max(deadline - time.monotonic(), 0.0))):
+        if time.monotonic() >= deadline or (context is not None and not context.ok()):
+            return None
     return future.result()
 
 
