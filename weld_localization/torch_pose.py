@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from weld_core.config import dataclass_from_dict
 from weld_core.errors import ConfigError
 from weld_core.frames import Pose, homogeneous, kuka_abc_to_matrix
 
@@ -64,14 +65,7 @@ class TorchPoseParameters:
         Raises:
             ConfigError: An unknown key or an invalid value.
         """
-        names = {f.name for f in fields(cls)}
-        unknown = sorted(set(values) - names)
-        if unknown:
-            raise ConfigError(f'unknown torch pose parameter(s) {unknown}; known: {sorted(names)}')
-        try:
-            return cls(**{k: float(v) for k, v in values.items()})
-        except (TypeError, ValueError) as exc:
-            raise ConfigError(f'torch pose parameters: {exc}') from exc
+        return dataclass_from_dict(cls, values, 'torch pose')
 
     @property
     def travel_angle_deg(self) -> float:

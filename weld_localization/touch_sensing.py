@@ -33,6 +33,7 @@ from dataclasses import dataclass, fields
 from enum import Enum
 from typing import Any
 
+from weld_core.config import dataclass_from_dict
 from weld_core.errors import ConfigError
 
 
@@ -91,15 +92,7 @@ class TouchSensingParameters:
         Raises:
             ConfigError: An unknown key or an invalid value.
         """
-        names = {f.name: f for f in fields(cls)}
-        unknown = sorted(set(values) - set(names))
-        if unknown:
-            raise ConfigError(f'unknown touch sensing parameter(s) {unknown}')
-        try:
-            return cls(**{k: (int(v) if k == 'max_touches' else float(v))
-                          for k, v in values.items()})
-        except (TypeError, ValueError) as exc:
-            raise ConfigError(f'touch sensing parameters: {exc}') from exc
+        return dataclass_from_dict(cls, values, 'touch sensing')
 
     def threshold_for(self, plate_b_deg: float) -> float:
         """The touch-difference threshold for a plate with KUKA B (in base), mm."""
