@@ -99,7 +99,7 @@ def _spin_until(executor, predicate, timeout_s):
 def test_message_service_and_action_cross_processes(ros_context, ipc_server):
     from geometry_msgs.msg import PoseStamped
     from rclpy.executors import SingleThreadedExecutor
-    from rclpy.action import ActionClient
+    from weld_core.action_client import ThreadSafeActionClient
     from rclpy.node import Node
     from weld_interfaces.action import MoveLinear
     from weld_interfaces.msg import FeatureStatistic, GrooveFeatures, WeldPass, WeldSchedule
@@ -145,7 +145,7 @@ def test_message_service_and_action_cross_processes(ros_context, ipc_server):
         assert response.schedule.passes[2].travel_speed == pytest.approx(0.015)
 
         # --- action: MoveLinear goal, feedback and result ------------------
-        action = ActionClient(node, MoveLinear, f'{ns}/move_linear')
+        action = ThreadSafeActionClient(node, MoveLinear, f'{ns}/move_linear')
         assert _spin_until(executor, action.server_is_ready, DISCOVERY_TIMEOUT_S)
         feedback = []
         target = PoseStamped()

@@ -12,7 +12,7 @@ import time
 import pytest
 import rclpy
 from geometry_msgs.msg import Point, Pose as PoseMsg, Quaternion
-from rclpy.action import ActionClient, ActionServer
+from rclpy.action import ActionServer
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
@@ -26,6 +26,7 @@ from weld_core.qos import STATE_QOS
 from weld_interfaces.action import MoveLinear, RunJob, ScanSeam, TouchSense
 from weld_interfaces.msg import JobStatus, JointLocation, RobotState, WeldPass
 from weld_interfaces.srv import Compensate, Localize, PlanSchedule, SetArc
+from weld_core.action_client import ThreadSafeActionClient
 
 
 class FakeCell(Node):
@@ -162,7 +163,7 @@ def run_job(ros_context, faults=frozenset(), timeout_s=60.0, parameters=()):
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
     try:
-        client = ActionClient(client_node, RunJob, '/sequencer/run_job')
+        client = ThreadSafeActionClient(client_node, RunJob, '/sequencer/run_job')
         assert client.wait_for_server(timeout_sec=10.0)
         send = client.send_goal_async(RunJob.Goal())
         deadline = time.monotonic() + 10.0

@@ -14,7 +14,7 @@ import time
 import numpy as np
 import pytest
 from geometry_msgs.msg import PoseStamped
-from rclpy.action import ActionClient, ActionServer
+from rclpy.action import ActionServer
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
@@ -30,6 +30,7 @@ from weld_laser.laser_profiler_node import LaserProfilerNode
 from weld_sim.calibration import CellCalibration
 from weld_sim.profiler_model import ProfilerModel
 from weld_sim.scene import load_scene
+from weld_core.action_client import ThreadSafeActionClient
 
 SCENE = load_scene('config/scenes/paper_three_joints.yaml')
 HAND_LASER = CellCalibration().hand_laser
@@ -119,7 +120,7 @@ def graph(ros_context):
 
 
 def _scan(client_node, goal, timeout_s=120.0):
-    client = ActionClient(client_node, ScanSeam, '/laser/scan_seam')
+    client = ThreadSafeActionClient(client_node, ScanSeam, '/laser/scan_seam')
     assert client.wait_for_server(timeout_sec=15.0)
     feedback = []
     handle_future = client.send_goal_async(goal, feedback_callback=feedback.append)

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import rclpy
 import yaml
-from rclpy.action import ActionClient
+from weld_core.action_client import ThreadSafeActionClient
 from rclpy.context import Context
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
@@ -85,7 +85,7 @@ def test_scan_seam_on_the_simulated_cell(tmp_path, ros_domain_id):
     try:
         with supervisor:
             supervisor.wait_until_ready(timeout_s=90)
-            client = ActionClient(node, ScanSeam, '/laser/scan_seam')
+            client = ThreadSafeActionClient(node, ScanSeam, '/laser/scan_seam')
             assert client.wait_for_server(timeout_sec=30)
             for sequence, frame in frames.items():
                 goal = ScanSeam.Goal(joint_sequence=sequence, seam_frame=pose_to_msg(frame),

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import rclpy
 from geometry_msgs.msg import PoseStamped
-from rclpy.action import ActionClient, ActionServer
+from rclpy.action import ActionServer
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
@@ -27,6 +27,7 @@ from weld_localization.qr_localizer_node import QrLocalizerNode
 from weld_localization.synthetic import PinholeRenderer, look_at_marker, qr_texture
 from weld_localization.torch_pose import TorchPoseParameters, initial_torch_pose
 from weld_localization.touch_sensing_node import TouchSensingNode
+from weld_core.action_client import ThreadSafeActionClient
 
 K = np.array([[1400.0, 0.0, 640.0], [0.0, 1400.0, 512.0], [0.0, 0.0, 1.0]])
 D = np.zeros(5)
@@ -185,7 +186,7 @@ def test_touch_sensing_ends_in_the_groove(ros_context, graph):
     cell = add(FakeCell(start, ros_context))
     add(TouchSensingNode(context=ros_context))
     client_node = add(Node('client', context=ros_context))
-    client = ActionClient(client_node, TouchSense, '/touch_sensing/touch_sense')
+    client = ThreadSafeActionClient(client_node, TouchSense, '/touch_sensing/touch_sense')
     thread.start()
     assert client.wait_for_server(timeout_sec=10.0)
     handle = wait_for(client.send_goal_async(TouchSense.Goal(start_pose=pose_to_msg(start))))

@@ -23,7 +23,7 @@ import rclpy
 import yaml
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
-from rclpy.action import ActionClient, ActionServer
+from rclpy.action import ActionServer
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.context import Context
 from rclpy.executors import MultiThreadedExecutor
@@ -41,6 +41,7 @@ from weld_core.qos import STATE_QOS
 from weld_localization.hand_eye import read_hand_eye
 from weld_localization.torch_pose import TorchPoseParameters, approach_poses
 from weld_sim.scene import load_scene
+from weld_core.action_client import ThreadSafeActionClient
 
 pytestmark = pytest.mark.slow
 
@@ -186,8 +187,8 @@ def test_localize_and_touch_sense_the_three_joints(cell):
         print(f"joint {joint_msg.sequence_number}: {pose.translation_error_mm(truth):.2f} mm, "
               f"{pose.rotation_error_deg(truth):.2f} deg from the true marker pose")
 
-    mover = ActionClient(node, MoveLinear, '/rsi/move_linear')
-    touch = ActionClient(node, TouchSense, '/touch_sensing/touch_sense')
+    mover = ThreadSafeActionClient(node, MoveLinear, '/rsi/move_linear')
+    touch = ThreadSafeActionClient(node, TouchSense, '/touch_sensing/touch_sense')
     assert mover.wait_for_server(timeout_sec=10) and touch.wait_for_server(timeout_sec=10)
     parameters = TorchPoseParameters(standoff_mm=12.0, clearance_mm=40.0)
     for sequence in (1, 2, 3):

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from action_msgs.msg import GoalStatus
 from geometry_msgs.msg import PoseStamped, Vector3
-from rclpy.action import ActionClient
+from weld_core.action_client import ThreadSafeActionClient
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -73,7 +73,7 @@ def wait_for(future, timeout_s=30.0):
 class Client(Node):
     def __init__(self, context):
         super().__init__('rsi_test_client', context=context)
-        self.move = ActionClient(self, MoveLinear, '/rsi/move_linear')
+        self.move = ThreadSafeActionClient(self, MoveLinear, '/rsi/move_linear')
         self.correction = self.create_publisher(PoseCorrection, '/rsi/correction', COMMAND_QOS)
         self.stop = self.create_client(Trigger, '/rsi/stop')
         self.truth: PoseStamped | None = None
