@@ -27,6 +27,7 @@ PLUGIN_MODULES = (
     'weld_bringup.bag_cli',
     'weld_bringup.job_cli',
     'weld_bringup.up_cli',
+    'weld_bringup.doctor_cli',
 )
 
 
