@@ -6,8 +6,13 @@ the schedules, the report and the summary.
 """
 
 import json
+import re
+import shutil
+import subprocess
 from pathlib import Path
 
+import cv2
+import numpy as np
 import pytest
 import yaml
 
@@ -76,3 +81,45 @@ def test_no_rsi_timeout_and_a_readable_record(short_job):
     report = (run_dir / 'report.html').read_text()
     assert report.count('data:image/png;base64,') >= 4
     assert 'http://' not in report and 'https://' not in report  # works offline
+
+
+CHROMIUM = shutil.which('chromium') or shutil.which('chromium-browser')
+_DATA_IMAGE = re.compile(r'src="data:image/png;base64,[A-Za-z0-9+/=]+"')
+
+
+def _screenshot(html: Path, png: Path, profile: Path) -> np.ndarray:
+    """Render a page in headless Chromium (the probe's flags) and load the screenshot."""
+    subprocess.run([CHROMIUM, '--headless', '--no-sandbox', '--disable-gpu', '--disable-quic',
+                    '--no-first-run', '--disable-background-networking',
+                    '--disable-component-update', '--disable-sync', '--hide-scrollbars',
+                    f'--user-data-dir={profile}', '--window-size=1280,8000',
+                    f'--screenshot={png}', html.as_uri()],
+                   check=True, capture_output=True, timeout=240)
+    image = cv2.imread(str(png), cv2.IMREAD_COLOR)
+    assert image is not None, f'{png} is not a readable PNG'
+    return image
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason='Debian chromium not installed (.ci/run installs it)')
+def test_the_report_renders_its_plots_in_headless_chromium(short_job, tmp_path):
+    _, run_dir, _ = short_job
+    report = (run_dir / 'report.html').read_text()
+    plots = len(_DATA_IMAGE.findall(report))
+    assert plots >= 4
+    # the same page with every plot's data removed: what is left is text and tables
+    blank = tmp_path / 'blank.html'
+    blank.write_text(_DATA_IMAGE.sub('src=""', report))
+    shot = _screenshot(run_dir / 'report.html', tmp_path / 'report.png', tmp_path / 'profile')
+    shot_blank = _screenshot(blank, tmp_path / 'blank.png', tmp_path / 'profile')
+    # coloured pixels (plot lines, bead fills, markers): text and tables are grey
+    saturation = cv2.cvtColor(shot, cv2.COLOR_BGR2HSV)[..., 1]
+    saturation_blank = cv2.cvtColor(shot_blank, cv2.COLOR_BGR2HSV)[..., 1]
+    coloured = int((saturation > 80).sum())
+    coloured_blank = int((saturation_blank > 80).sum())
+    ink = int((shot.min(axis=2) < 200).sum())
+    ink_blank = int((shot_blank.min(axis=2) < 200).sum())
+    print(f'{plots} plots: coloured pixels {coloured} (blank page {coloured_blank}), '
+          f'ink {ink} (blank page {ink_blank})')
+    # a broken-image icon is 16x16 px; a rendered plot has axes, labels and lines
+    assert coloured - coloured_blank > 300 * plots
+    assert ink - ink_blank > 5000 * plots
