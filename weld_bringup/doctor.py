@@ -46,7 +46,6 @@ from weld_core.errors import ConfigError, WeldError
 from weld_core.frames import kuka_abc_to_matrix, quaternion_to_matrix, rotation_angle_deg
 
 OK, WARN, FAIL, SKIP = 'ok', 'warn', 'fail', 'skip'
-_SEVERITY = {OK: 0, SKIP: 0, WARN: 1, FAIL: 2}
 
 #: Clocks a rate can be measured in: the graph's ROS time (sim time with
 #: use_sim_time), or the wall clock (steady timers, e.g. /rsi/state).
@@ -407,6 +406,7 @@ class TopicObservation:
             messages or no graph time).
         rate_wall_hz: Average rate in wall-clock time (None with fewer than two).
         window_s: Wall-clock length of the measurement, s.
+        sim_time: The graph runs on sim time (/clock).
     """
 
     topic: str
@@ -415,6 +415,7 @@ class TopicObservation:
     rate_ros_hz: float | None
     rate_wall_hz: float | None
     window_s: float
+    sim_time: bool = False
 
 
 def check_topic(expectation: TopicExpectation, observation: TopicObservation,
@@ -446,7 +447,7 @@ def check_topic(expectation: TopicExpectation, observation: TopicObservation,
                      f'silent: no message in {o.window_s:.1f} s ({e.rate_hz:g} Hz expected)',
                      f'{publisher}; ' + _silent_hint(e))
     rate = o.rate_wall_hz if e.clock == WALL_CLOCK else o.rate_ros_hz
-    unit = 'Hz' if e.clock == WALL_CLOCK else 'Hz of graph time'
+    unit = 'Hz sim time' if e.clock == ROS_CLOCK and o.sim_time else 'Hz'
     if rate is None:
         if e.clock == ROS_CLOCK and o.rate_wall_hz is not None:
             return Check('topic', e.topic, FAIL,
@@ -1052,11 +1053,3 @@ def _controller_port(robot, robot_params: Mapping[str, Any],
             return None, f'{robot.name} (its rsi_config is unreadable)'
     return (port or None), robot.name
 
-
-def worst_status(checks: Iterable[Check]) -> str:
-    """The most severe status among checks (``ok`` for none)."""
-    worst = OK
-    for check in checks:
-        if _SEVERITY[check.status] > _SEVERITY[worst]:
-            worst = check.status
-    return worst

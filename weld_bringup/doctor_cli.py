@@ -162,7 +162,7 @@ def gather_live(graph: GraphSpec, duration_s: float = 3.0, discovery_s: float = 
             def on_message(message, record=record, topic=topic) -> None:
                 record.count += 1
                 record.wall.add(time.monotonic())
-                now_ns = node.get_clock().now().nanoseconds
+                now_ns = _graph_time_ns(message) or node.get_clock().now().nanoseconds
                 if now_ns > 0:
                     record.ros.add(now_ns * 1e-9)
                 if topic == bridge_state:
@@ -178,12 +178,27 @@ def gather_live(graph: GraphSpec, duration_s: float = 3.0, discovery_s: float = 
             ros = record.ros.statistics() if record else None
             facts.observations[topic] = dr.TopicObservation(
                 topic, node.count_publishers(topic), record.count if record else 0,
-                ros.rate_hz if ros else None, wall.rate_hz if wall else None, facts.window_s)
+                ros.rate_hz if ros else None, wall.rate_hz if wall else None, facts.window_s,
+                use_sim_time)
         return facts, expectations
     finally:
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
+
+
+def _graph_time_ns(message) -> int:
+    """The publisher's own graph time of a message: its header stamp or /clock value (0: none).
+
+    Measuring stamped topics by their stamps makes graph-time rates exact in
+    fast mode, where /clock arrives in 20 ms steps.
+    """
+    stamp = getattr(getattr(message, 'header', None), 'stamp', None)
+    if stamp is None:
+        stamp = getattr(message, 'clock', None)
+    if stamp is None or not hasattr(stamp, 'nanosec'):
+        return 0
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
 def _bridge_state_topic(graph: GraphSpec) -> str | None:
@@ -241,7 +256,7 @@ def _rsi_checks(graph: GraphSpec, args: argparse.Namespace, facts: LiveFacts,
     publishers = facts.observations.get(state_topic) if state_topic else None
     if args.probe_rsi:
         if bridge_running or (publishers is not None and publishers.publishers):
-            return [_link_check(values, facts),
+            return [_link_check(values, facts, args.max_late_fraction),
                     dr.Check('rsi', 'RSI probe', dr.SKIP,
                              'a bridge is running: probing would disturb its link; its '
                              'RobotState is checked instead')]
@@ -255,13 +270,14 @@ def _rsi_checks(graph: GraphSpec, args: argparse.Namespace, facts: LiveFacts,
         return [dr.probe_rsi(args.rsi_host, port, config)]
     if args.offline:
         return []
-    return [_link_check(values, facts)]
+    return [_link_check(values, facts, args.max_late_fraction)]
 
 
-def _link_check(values: Mapping[str, Any], facts: LiveFacts) -> dr.Check:
+def _link_check(values: Mapping[str, Any], facts: LiveFacts,
+                max_late_fraction: float) -> dr.Check:
     port = _listen_port(values, values.get('rsi_config'))
     return dr.check_rsi_link(facts.rsi_samples, facts.window_s,
-                             float(values.get('cycle_ms') or 4), port=port)
+                             float(values.get('cycle_ms') or 4), max_late_fraction, port=port)
 
 
 def _listen_port(values: Mapping[str, Any], config: str | None) -> int | None:
@@ -332,6 +348,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         'graph: "rates: {/camera/image_raw: 10.0, /robot_description: latched}"')
     p.add_argument('--min-rate-fraction', type=float, default=0.8,
                    help='below this fraction of its expected rate a topic is slow (default 0.8)')
+    p.add_argument('--max-late-fraction', type=float, default=0.01,
+                   help='share of RSI cycles answered late that fails the link (default 0.01)')
     p.add_argument('--controller-config', metavar='FILE',
                    help="a copy of the controller's RSI_EthernetConfig.xml, to compare its PORT")
     p.add_argument('--min-mount-mm', type=float, default=20.0,
