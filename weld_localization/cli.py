@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 
 from weld_core.errors import WeldError
@@ -38,20 +39,32 @@ def _camera(args: argparse.Namespace) -> int:
     return 0
 
 
+def _relative(path: str, folder: str) -> str:
+    """An image path as the poses file names it (relative to its folder when inside it)."""
+    relative = os.path.relpath(path, folder)
+    return path if relative.startswith('..') else relative
+
+
 def _hand_eye(args: argparse.Namespace) -> int:
     from weld_localization.camera_calibration import parse_board, read_camera_info
     from weld_localization.hand_eye import (calibrate_hand_eye, read_pose_file, resolve_records,
                                             write_hand_eye)
+    rejected: dict[str, str] = {}
+    folder = os.path.dirname(os.path.abspath(args.poses))
     try:
         records = read_pose_file(args.poses)
         board = parse_board(args.board) if args.board else None
         camera = read_camera_info(args.camera) if args.camera else None
-        gripper, target, rejected = resolve_records(records, board, args.square, camera)
+        gripper, target, skipped = resolve_records(records, board, args.square, camera,
+                                                   args.max_rms_px)
+        rejected = {_relative(k, folder): v for k, v in skipped.items()}
         result = calibrate_hand_eye(gripper, target, args.method)
         if args.out:
             write_hand_eye(args.out, result)
     except WeldError as exc:
         print(f'weld calibrate hand-eye: error: {exc}', file=sys.stderr)
+        for name, reason in rejected.items():   # why poses are missing is part of the error
+            print(f'  not used: {name}: {reason}', file=sys.stderr)
         return 2
     summary = result.to_dict()
     summary['rejected'] = rejected
@@ -96,6 +109,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     hand_eye.add_argument('--board', help='inner corners COLSxROWS (poses given by image)')
     hand_eye.add_argument('--square', type=float, help='square edge, mm (poses given by image)')
     hand_eye.add_argument('--camera', help='camera_info YAML (poses given by image)')
+    hand_eye.add_argument('--max-rms-px', type=float, default=2.0,
+                          help='skip images whose board pose fits worse (RMS px, default 2)')
     hand_eye.add_argument('--out', help='hand-eye YAML to write')
     hand_eye.add_argument('--json', action='store_true', help='print the result as JSON')
     hand_eye.set_defaults(func=_hand_eye)

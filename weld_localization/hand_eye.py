@@ -281,32 +281,122 @@ def read_pose_file(path: str | os.PathLike) -> list[PoseRecord]:
     return records
 
 
+def board_is_symmetric(board: tuple[int, int]) -> bool:
+    """True when the board looks the same turned 180 deg (both outer corner squares one colour).
+
+    Its corner order then flips between views, which calibrateCamera tolerates but a
+    hand-eye calibration does not (the target frame must be the same in every image).
+    """
+    cols, rows = board
+    return (cols + rows) % 2 == 0
+
+
+def orient_board_corners(gray: np.ndarray, corners: np.ndarray,
+                         board: tuple[int, int]) -> np.ndarray:
+    """Put the first corner at the board's black outer corner square.
+
+    Samples the outer squares beyond the first and the last inner corner (one is
+    black, one white on a board with one even and one odd inner-corner count) and
+    reverses the order (the board turned 180 deg) when the last one is darker.
+
+    Args:
+        gray: 8-bit grey image.
+        corners: (cols*rows, 1, 2) inner corners in OpenCV's order, px.
+        board: ``(cols, rows)`` inner corners.
+
+    Returns:
+        The corners, reversed if needed (same shape).
+    """
+    cols, _ = board
+    points = corners.reshape(-1, 2).astype(float)
+
+    def outer_square_level(first: int, along_row: int, along_column: int) -> float:
+        # centre of the square diagonally outside corner `first`, half a square out each way
+        corner = points[first]
+        centre = corner - 0.5 * (points[along_row] - corner) - 0.5 * (points[along_column] - corner)
+        radius = max(1, int(0.15 * np.linalg.norm(points[along_row] - corner)))
+        x, y = int(round(centre[0])), int(round(centre[1]))
+        h, w = gray.shape
+        patch = gray[max(0, y - radius):min(h, y + radius + 1),
+                     max(0, x - radius):min(w, x + radius + 1)]
+        return float(patch.mean()) if patch.size else 128.0
+
+    last = len(points) - 1
+    first_level = outer_square_level(0, 1, cols)
+    last_level = outer_square_level(last, last - 1, last - cols)
+    return corners[::-1].copy() if last_level < first_level else corners
+
+
+@dataclass(frozen=True)
+class BoardView:
+    """A checkerboard measured in one image.
+
+    Attributes:
+        target_in_camera: eHt, 4x4 (mm).
+        reprojection_rms_px: RMS reprojection error of the corners for that pose, px.
+    """
+
+    target_in_camera: np.ndarray
+    reprojection_rms_px: float
+
+
 def board_pose_from_image(image: np.ndarray, board: tuple[int, int], square_mm: float,
-                          camera: CameraCalibration) -> np.ndarray | None:
-    """eHt of a checkerboard in an image by solvePnP, 4x4 (mm); None if the board is not found."""
+                          camera: CameraCalibration) -> BoardView | None:
+    """eHt of a checkerboard in an image by solvePnP; None if the board is not found.
+
+    The first inner corner is put at the black outer corner square
+    (:func:`orient_board_corners`), so {T} is the same board frame in every view.
+
+    Args:
+        image: 8-bit grey or BGR image (undistorted by nothing: ``camera`` has the distortion).
+        board: ``(cols, rows)`` inner corners.
+        square_mm: Square edge, mm.
+        camera: Intrinsics and distortion of the camera that took it.
+
+    Returns:
+        The board pose in the camera optical frame with its reprojection error.
+    """
     gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
     corners = find_board_corners(gray, board)
     if corners is None:
         return None
-    ok, rvec, tvec = cv2.solvePnP(board_object_points(board, square_mm), corners,
-                                  camera.camera_matrix, camera.distortion,
+    corners = orient_board_corners(gray, corners, board)
+    objects = board_object_points(board, square_mm)
+    ok, rvec, tvec = cv2.solvePnP(objects, corners, camera.camera_matrix, camera.distortion,
                                   flags=cv2.SOLVEPNP_ITERATIVE)
     if not ok:
         return None
+    projected, _ = cv2.projectPoints(objects, rvec, tvec, camera.camera_matrix, camera.distortion)
+    residual = projected.reshape(-1, 2) - corners.reshape(-1, 2)
+    rms = float(np.sqrt(np.mean(np.sum(residual ** 2, axis=1))))
     rotation, _ = cv2.Rodrigues(rvec)
-    return homogeneous(rotation, tvec.reshape(3))
+    return BoardView(homogeneous(rotation, tvec.reshape(3)), rms)
 
 
 def resolve_records(records: list[PoseRecord], board: tuple[int, int] | None = None,
                     square_mm: float | None = None, camera: CameraCalibration | None = None,
+                    max_reprojection_px: float = 2.0,
                     ) -> tuple[list[np.ndarray], list[np.ndarray], dict[str, str]]:
     """Target poses for every record (from the file, or measured in its image).
+
+    An image is skipped, and named with the reason, when it is missing or
+    unreadable, its size is not the camera calibration's, the board is not found,
+    or the board pose fits its corners worse than ``max_reprojection_px`` RMS
+    (a bent board, motion blur, a wrong camera file).
+
+    Args:
+        records: Rows of a poses file.
+        board: ``(cols, rows)`` inner corners (poses given by image).
+        square_mm: Square edge, mm (poses given by image).
+        camera: Camera calibration (poses given by image).
+        max_reprojection_px: Largest accepted per-image RMS reprojection error, px.
 
     Returns:
         ``(bHg list, eHt list, rejected)``: rejected names an image and why it was skipped.
 
     Raises:
-        CalibrationError: Images are used but the board, square or camera is missing.
+        CalibrationError: Images are used but the board, square or camera is missing,
+            or the board is symmetric (its orientation is ambiguous).
     """
     gripper, target, rejected = [], [], {}
     for record in records:
@@ -316,6 +406,13 @@ def resolve_records(records: list[PoseRecord], board: tuple[int, int] | None = N
             continue
         if board is None or square_mm is None or camera is None:
             raise CalibrationError('poses given by image need --board, --square and --camera')
+        if not square_mm > 0:
+            raise CalibrationError(f'square size {square_mm!r} mm must be > 0')
+        if board_is_symmetric(board):
+            raise CalibrationError(
+                f'a {board[0]}x{board[1]} board looks the same turned 180 deg, so its corner '
+                f'order can flip between images; hand-eye calibration needs one even and one '
+                f'odd inner-corner count (e.g. 9x6)')
         if not os.path.isfile(record.image):
             rejected[record.image] = 'image does not exist'
             continue
@@ -323,12 +420,22 @@ def resolve_records(records: list[PoseRecord], board: tuple[int, int] | None = N
         if image is None:
             rejected[record.image] = 'unreadable image'
             continue
-        pose = board_pose_from_image(image, board, square_mm, camera)
-        if pose is None:
+        size = (image.shape[1], image.shape[0])
+        if size != tuple(camera.image_size):
+            rejected[record.image] = (f"image size {size[0]}x{size[1]} is not the camera "
+                                      f"calibration's {camera.image_size[0]}x"
+                                      f"{camera.image_size[1]}")
+            continue
+        view = board_pose_from_image(image, board, square_mm, camera)
+        if view is None:
             rejected[record.image] = f'{board[0]}x{board[1]} board not found'
             continue
+        if view.reprojection_rms_px > max_reprojection_px:
+            rejected[record.image] = (f'board pose fits badly: RMS {view.reprojection_rms_px:.2f}'
+                                      f' px > {max_reprojection_px:g} px')
+            continue
         gripper.append(record.tcp_in_base)
-        target.append(pose)
+        target.append(view.target_in_camera)
     return gripper, target, rejected
 
 
