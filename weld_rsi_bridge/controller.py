@@ -22,6 +22,15 @@ Each cycle:
 
 The trajectory advances once per new IPOC, not by wall clock: when robot
 packets stop and resume, the path resumes where it was (no jump).
+
+Prepared ahead: right after a reply goes out, :meth:`RsiController.prepare`
+plans the next cycle (steps 1-5) and formats its reply up to the IPOC, so that
+when the robot's next datagram is the expected one (new IPOC, Delay unchanged:
+our last reply was applied) the loop only splices its IPOC in and sends, then
+:meth:`RsiController.commit` applies the planned cycle. Any other datagram
+(first one, duplicate IPOC, grown Delay, a gap, another RSol) goes through
+:meth:`RsiController.step`, which discards the plan and does the same work
+from the parsed datagram, re-synchronising first.
 """
 
 from __future__ import annotations
@@ -151,6 +160,8 @@ class RsiController:
         self.has_stop_signal = self._stop_index is not None
         self._template = [0] * len(keys)
         self._commands: collections.deque = collections.deque()
+        # Handles as they finish (for a process that reports them); old ones fall off.
+        self.finished: collections.deque[MoveHandle] = collections.deque(maxlen=64)
         self.snapshot = ControllerSnapshot()
         self.digital_outputs = 0
         self._reset_state()
@@ -162,7 +173,7 @@ class RsiController:
 
         Commands: ``('move', MoveHandle)``, ``('cancel', MoveHandle)``,
         ``('correct', translation_mm (3,), rotvec_deg (3,))``, ``('stop', reason)``,
-        ``('reset',)``, ``('clear_correction',)``, ``('gap',)``.
+        ``('reset',)``, ``('clear_correction',)``, ``('gap',)``, ``('limits', SafetyLimits)``.
         """
         self._commands.append(command)
 
@@ -218,6 +229,9 @@ class RsiController:
         self._duplicates = 0
         self._resyncs = 0
         self._rejected = 0
+        self._last_measured: tuple[float, ...] | None = None
+        self._prepared: tuple | None = None
+        self._prepared_head: bytes | None = None
 
     def _finish(self, handle: MoveHandle, success: bool, message: str,
                 frame: tuple[float, ...] | None) -> None:
@@ -225,6 +239,7 @@ class RsiController:
         handle.message = message
         handle.final_frame = frame
         handle.done.set()
+        self.finished.append(handle)
 
     def _abort_move(self, message: str, frame: tuple[float, ...] | None) -> None:
         if self._handle is not None:
@@ -271,6 +286,8 @@ class RsiController:
                     self._corr_nonzero = self._corr_pending
             elif kind == 'gap':
                 self._gap = True
+            elif kind == 'limits':
+                self.limits = command[1]
 
     def _add_correction(self, translation_mm: np.ndarray, rotvec_deg: np.ndarray) -> None:
         if not (np.all(np.isfinite(translation_mm)) and np.all(np.isfinite(rotvec_deg))):
@@ -290,21 +307,22 @@ class RsiController:
         self._target_corr_r = new_r
         self._corr_pending = True
 
-    def _slew_correction(self) -> None:
+    def _slewed_correction(self) -> tuple[np.ndarray, np.ndarray, bool]:
+        """The applied correction one cycle further toward the target: (rotation, mm, pending)."""
         step_mm = self.limits.correction_rate_mm_s * self.cycle_s
         diff = self._target_corr_p - self._corr_p
         distance = float(np.linalg.norm(diff))
-        self._corr_p = self._target_corr_p.copy() if distance <= step_mm else \
+        corr_p = self._target_corr_p.copy() if distance <= step_mm else \
             self._corr_p + diff * (step_mm / distance)
         step_deg = self.limits.correction_rate_deg_s * self.cycle_s
         relative = self._target_corr_r @ self._corr_r.T
         angle = rotation_angle_deg(relative)
         if angle <= step_deg:
-            self._corr_r = self._target_corr_r.copy()
+            corr_r = self._target_corr_r.copy()
         else:
             rotvec = Rotation.from_matrix(relative).as_rotvec()
-            self._corr_r = Rotation.from_rotvec(rotvec * (step_deg / angle)).as_matrix() @ self._corr_r
-        self._corr_pending = distance > step_mm or angle > step_deg
+            corr_r = Rotation.from_rotvec(rotvec * (step_deg / angle)).as_matrix() @ self._corr_r
+        return corr_r, corr_p, distance > step_mm or angle > step_deg
 
     def _initialise(self, measured: tuple[float, ...]) -> None:
         self._cmd_r, self._cmd_p = frame_to_rp(measured)
@@ -321,8 +339,63 @@ class RsiController:
             values[self._stop_index] = int(self._stopped)
         return self.format.format(tuple(values), ipoc)
 
+    # --- the prepared-ahead fast path -------------------------------------------
+
+    @property
+    def prepared_head(self) -> bytes | None:
+        """The reply to the next new datagram, up to ``<IPOC>`` (None: not prepared).
+
+        Valid for a datagram with a new IPOC whose Delay (and RSol) are those of
+        the last one: the robot applied our last reply and nothing needs
+        re-synchronising. Send ``prepared_head + ipoc + format.tail``, then call
+        :meth:`commit`; for any other datagram call :meth:`step`.
+        """
+        return self._prepared_head
+
+    def prepare(self) -> None:
+        """Plan the next cycle ahead of its datagram (right after a reply went out).
+
+        Drains the queued commands and computes the next commanded pose and
+        reply, without applying them: :meth:`commit` applies them when the
+        datagram comes and the prepared reply was sent, :meth:`step` discards them.
+        """
+        if not self._initialised or self._last_measured is None:
+            self._prepared_head = None
+            return
+        self._drain(self._last_measured)
+        self._prepared = self._plan_cycle()
+        self._prepared_head = self.format.format_head(tuple(self._prepared[0]))
+
+    def commit(self, ipoc: int, measured: tuple[float, ...], delay: float | None) -> None:
+        """The prepared reply answered the datagram ``ipoc`` (new IPOC, Delay and RSol unchanged).
+
+        Args:
+            ipoc: Its IPOC.
+            measured: Its RIst (X, Y, Z mm, A, B, C deg).
+            delay: Its Delay D, None when not sent.
+        """
+        self._last_ipoc = ipoc
+        self._last_delay = delay
+        self._gap = False
+        self._cycles += 1
+        self._complete_finishing(measured)
+        self._apply_cycle(self._prepared, measured)
+        self._last_reply = True
+        self._prepared = None
+        self._prepared_head = None
+        self._last_measured = measured
+        self.snapshot = self._snapshot(ipoc, delay, measured)
+
+    def mark_gap(self) -> None:
+        """Robot datagrams stopped for longer than the watchdog: re-synchronise on the next one."""
+        self._gap = True
+
+    # --- one cycle --------------------------------------------------------------
+
     def step(self, datagram: Datagram) -> bytes:
-        """Process one robot datagram and return the reply.
+        """Process one robot datagram and return the reply (the general path).
+
+        Discards a prepared cycle (see :meth:`prepare`).
 
         Args:
             datagram: A parsed ``<Rob>`` datagram.
@@ -336,60 +409,111 @@ class RsiController:
         measured = datagram.numbers('RIst', CARTESIAN_AXES)
         if measured is None:
             raise MalformedDatagram('<Rob> has no RIst: the bridge needs DEF_RIst in SEND')
+        delay = datagram.values.get('Delay.D')
+        delay = delay if isinstance(delay, float) else None
         if datagram.ipoc == self._last_ipoc:
             # A repeated IPOC is not a new cycle: answer it, but do not advance.
             self._duplicates += 1
-            self.snapshot = self._snapshot(datagram, measured)
+            self.snapshot = self._snapshot(datagram.ipoc, delay, measured)
             return self.hold_reply(datagram.ipoc)
+        self._prepared = None
+        self._prepared_head = None
         previous_ipoc = self._last_ipoc
         self._last_ipoc = datagram.ipoc
-        delay = datagram.values.get('Delay.D')
         rsol = datagram.numbers('RSol', CARTESIAN_AXES)
         if not self._initialised:
             self._initialise(measured)
         else:
             unapplied = 0
-            if isinstance(delay, float) and self._last_delay is not None and \
-                    delay > self._last_delay:
+            grew = delay is not None and self._last_delay is not None and delay > self._last_delay
+            if grew:
                 # Late cycles the robot counted, minus its datagrams we never saw (IPOC
                 # gap): those are replies we sent that it did not apply.
                 lost = max(0, round((datagram.ipoc - previous_ipoc) / self._cycle_ms) - 1) \
                     if previous_ipoc is not None else 0
                 unapplied = max(0, int(delay - self._last_delay) - lost)
-            if self._gap or unapplied or (isinstance(delay, float) and self._last_delay is not None
-                                          and delay > self._last_delay):
+            if self._gap or grew:
                 self._resync(measured, unapplied)
         self._gap = False
-        self._last_delay = delay if isinstance(delay, float) else None
+        self._last_delay = delay
         self._drain(measured)
         self._cycles += 1
+        self._complete_finishing(measured)
+        if self.mode == 'absolute':
+            if rsol is not None and rsol != self._start_key:
+                self._start_key = rsol
+                self._start_r, self._start_p = frame_to_rp(rsol)
+            elif rsol is None and self._start_key is None:
+                self._start_key = measured
+                self._start_r, self._start_p = frame_to_rp(measured)
+        cycle = self._plan_cycle()
+        self._apply_cycle(cycle, measured)
+        reply = self.format.format(tuple(cycle[0]), datagram.ipoc)
+        self._last_reply = reply
+        self._last_measured = measured
+        self.snapshot = self._snapshot(datagram.ipoc, delay, measured)
+        return reply
 
-        if self._finishing is not None:
-            self._complete(self._finishing, measured)
-            self._finishing = None
+    def _plan_cycle(self) -> tuple:
+        """The next commanded pose and its reply values from the current state; changes nothing.
 
+        Returns:
+            (values, want_r, want_p, nom_r, nom_p, corr_r, corr_p, corr_pending,
+            slewed, advance, violation) for :meth:`_apply_cycle`.
+        """
         handle = self._handle
+        nom_r, nom_p = self._nom_r, self._nom_p
+        corr_r, corr_p, corr_pending = self._corr_r, self._corr_p, self._corr_pending
+        advance = slewed = False
+        violation = None
         if self._stopped:
             want_r, want_p = self._cmd_r, self._cmd_p
         else:
+            weave = None
             if handle is not None:
-                path_r, path_p, weave = handle.move.step()
-                self._nom_r, self._nom_p = path_r, path_p
-            else:
-                path_r, path_p, weave = self._nom_r, self._nom_p, None
-            if self._corr_pending:
-                self._slew_correction()
-                self._corr_nonzero = True
-            want_r = self._corr_r @ path_r
-            want_p = path_p + self._corr_p
+                nom_r, nom_p, weave = handle.move.peek()
+                advance = True
+            if corr_pending:
+                corr_r, corr_p, corr_pending = self._slewed_correction()
+                slewed = True
+            want_r = corr_r @ nom_r if self._corr_nonzero or slewed else nom_r
+            want_p = nom_p + corr_p
             if weave is not None:
                 want_p = want_p + weave
             violation = step_violation(self.limits, self._cmd_r, self._cmd_p, want_r, want_p)
             if violation is not None:
-                self._fault = f'refused: {violation}'
-                self._abort_move(self._fault, measured)
-                handle = None
                 want_r, want_p = self._cmd_r, self._cmd_p
+                nom_r, nom_p = self._nom_r, self._nom_p
+                advance = False
+        if self.mode == 'absolute':
+            correction = correction_between(self._start_r, self._start_p, want_r, want_p)
+        else:
+            correction = correction_between(self._cmd_r, self._cmd_p, want_r, want_p)
+        values = list(self._template)
+        for index, value in zip(self._korr_index, correction):
+            values[index] = value
+        if self._stop_index is not None:
+            values[self._stop_index] = int(self._stopped)
+        if self._dio_index is not None:
+            values[self._dio_index] = int(self.digital_outputs)
+        return (values, want_r, want_p, nom_r, nom_p, corr_r, corr_p, corr_pending, slewed,
+                advance, violation)
+
+    def _apply_cycle(self, cycle: tuple, measured: tuple[float, ...]) -> None:
+        """Make a planned cycle the current state (its reply has been sent)."""
+        (values, want_r, want_p, nom_r, nom_p, corr_r, corr_p, corr_pending, slewed, advance,
+         violation) = cycle
+        handle = self._handle
+        if violation is not None:
+            self._fault = f'refused: {violation}'
+            self._abort_move(self._fault, measured)
+            handle = None
+        elif advance and handle is not None:
+            handle.move.advance()
+        self._nom_r, self._nom_p = nom_r, nom_p
+        self._corr_r, self._corr_p, self._corr_pending = corr_r, corr_p, corr_pending
+        if slewed:
+            self._corr_nonzero = True
         if handle is not None:
             handle.progress = handle.move.progress
             handle.remaining_mm = handle.move.remaining_mm
@@ -398,30 +522,13 @@ class RsiController:
                 self._finishing = handle     # completed on the next datagram, from measured RIst
                 self._handle = None
         self._nominal = (self._nom_r, self._nom_p)
-
-        if self.mode == 'absolute':
-            if rsol is not None and rsol != self._start_key:
-                self._start_key = rsol
-                self._start_r, self._start_p = frame_to_rp(rsol)
-            elif rsol is None and self._start_key is None:
-                self._start_key = measured
-                self._start_r, self._start_p = frame_to_rp(measured)
-            correction = correction_between(self._start_r, self._start_p, want_r, want_p)
-        else:
-            correction = correction_between(self._cmd_r, self._cmd_p, want_r, want_p)
         self._cmd_r, self._cmd_p = want_r, want_p
-        values = list(self._template)
-        for index, value in zip(self._korr_index, correction):
-            values[index] = value
-        if self._stop_index is not None:
-            values[self._stop_index] = int(self._stopped)
-        if self._dio_index is not None:
-            values[self._dio_index] = int(self.digital_outputs)
         self._last_values = values
-        reply = self.format.format(tuple(values), datagram.ipoc)
-        self._last_reply = reply
-        self.snapshot = self._snapshot(datagram, measured)
-        return reply
+
+    def _complete_finishing(self, measured: tuple[float, ...]) -> None:
+        if self._finishing is not None:
+            self._complete(self._finishing, measured)
+            self._finishing = None
 
     def _resync(self, measured: tuple[float, ...], unapplied: int = 0) -> None:
         """Take RIst as the commanded pose after cycles the robot did not apply."""
@@ -456,15 +563,15 @@ class RsiController:
         else:
             self._finish(handle, True, '', measured)
 
-    def _snapshot(self, datagram: Datagram, measured: tuple[float, ...]) -> ControllerSnapshot:
-        delay = datagram.values.get('Delay.D')
+    def _snapshot(self, ipoc: int, delay: float | None,
+                  measured: tuple[float, ...]) -> ControllerSnapshot:
         if self._corr_nonzero:
             correction_mm = tuple(self._corr_p.tolist())
             correction_rotvec_deg = tuple(np.degrees(Rotation.from_matrix(self._corr_r).as_rotvec()).tolist())
         else:
             correction_mm = correction_rotvec_deg = (0.0, 0.0, 0.0)
         return ControllerSnapshot(
-            ipoc=datagram.ipoc, robot_delay=int(delay) if isinstance(delay, float) else 0,
+            ipoc=ipoc, robot_delay=int(delay) if delay is not None else 0,
             measured_frame=measured, commanded_frame=None,
             moving=self._handle is not None or self._finishing is not None,
             stopped=self._stopped, correction_mm=correction_mm,

@@ -55,6 +55,9 @@ _DEF_TAGS: dict[str, tuple[str, tuple[str, ...]]] = {
 }
 _TYPES = ('DOUBLE', 'LONG', 'BOOL', 'STRING')
 _FORMAT_OF_TYPE = {'DOUBLE': '%.6f', 'LONG': '%d', 'BOOL': '%d', 'STRING': '%s'}
+# What the fast matcher accepts per TYPE: finite decimals only (no nan/inf/exponent).
+_PATTERN_OF_TYPE = {'DOUBLE': r'(-?\d+(?:\.\d*)?)', 'LONG': r'(-?\d+)', 'BOOL': r'(-?\d+)',
+                    'STRING': r'([^"<>]*)'}
 
 
 @dataclass(frozen=True)
@@ -232,37 +235,63 @@ class DatagramFormat:
 
     Formatting is a single ``%`` operation on a tuple of values in
     :attr:`keys` order, followed by the IPOC: little allocation per cycle.
+    :meth:`format_head` formats everything but the IPOC, so that a reply can be
+    prepared ahead and the IPOC spliced in when the datagram it answers
+    arrives (``head + ipoc_bytes + tail``). :meth:`matcher` compiles the same
+    layout into a strict bytes regex (one group per field, then the IPOC), the
+    fast reader for datagrams of exactly this layout.
     """
 
-    def __init__(self, root: str, type_: str, fields: tuple[tuple[str, str | None, str], ...]):
+    def __init__(self, root: str, type_: str, fields: tuple[tuple[str, str | None, str], ...],
+                 fixed: dict | None = None):
         """Build the template.
 
         Args:
             root: ``Rob`` or ``Sen``.
             type_: The Type attribute (``KUKA`` for the robot, SENTYPE for the PC).
             fields: (element, attribute or None, TYPE) in wire order, IPOC excluded.
+            fixed: Values of fields that never change, keyed like :attr:`keys`: they are
+                written into the template once and drop out of :attr:`keys`.
         """
+        fixed = fixed or {}
         parts = [f'<{root} Type="{type_}">']
+        patterns = [re.escape(parts[0])]
         keys: list[str] = []
+
+        def slot(key: str, type_i: str) -> tuple[str, str]:
+            if key in fixed:
+                text = _FORMAT_OF_TYPE[type_i] % fixed[key]
+                return text.replace('%', '%%'), re.escape(text)
+            keys.append(key)
+            return _FORMAT_OF_TYPE[type_i], _PATTERN_OF_TYPE[type_i]
+
         i = 0
         while i < len(fields):
             name, attribute, type_i = fields[i]
             if attribute is None:
-                parts.append(f'<{name}>{_FORMAT_OF_TYPE[type_i]}</{name}>')
-                keys.append(name)
+                text, pattern = slot(name, type_i)
+                parts.append(f'<{name}>{text}</{name}>')
+                patterns.append(f'<{name}>{pattern}</{name}>')
                 i += 1
                 continue
-            attrs = []
+            attrs, attr_patterns = [], []
             # Attributes of one element are contiguous in the config; group them.
             while i < len(fields) and fields[i][0] == name and fields[i][1] is not None:
-                attrs.append(f'{fields[i][1]}="{_FORMAT_OF_TYPE[fields[i][2]]}"')
-                keys.append(field_key(name, fields[i][1]))
+                text, pattern = slot(field_key(name, fields[i][1]), fields[i][2])
+                attrs.append(f'{fields[i][1]}="{text}"')
+                attr_patterns.append(f'{fields[i][1]}="{pattern}"')
                 i += 1
             parts.append(f'<{name} {" ".join(attrs)}/>')
-        parts.append(f'<IPOC>%d</IPOC></{root}>')
+            patterns.append(f'<{name} {" ".join(attr_patterns)}/>')
         self.root = root
+        self.type = type_
+        self.fields = fields
         self.keys: tuple[str, ...] = tuple(keys)
-        self.template = ''.join(parts)
+        self.head_template = ''.join(parts) + '<IPOC>'
+        self.tail = f'</IPOC></{root}>'.encode('ascii')
+        self.template = self.head_template + '%d' + self.tail.decode('ascii')
+        self._pattern = ''.join(patterns) + r'<IPOC>(\d+)</IPOC>' + re.escape(f'</{root}>')
+        self._fixed = dict(fixed)
 
     def format(self, values: tuple, ipoc: int) -> bytes:
         """The datagram bytes.
@@ -272,6 +301,24 @@ class DatagramFormat:
             ipoc: The IPOC.
         """
         return (self.template % (*values, ipoc)).encode('ascii')
+
+    def format_head(self, values: tuple) -> bytes:
+        """Everything before the IPOC digits (ends with ``<IPOC>``); append the IPOC and :attr:`tail`."""
+        return (self.head_template % values).encode('ascii')
+
+    def with_fixed(self, fixed: dict) -> DatagramFormat:
+        """The same layout with more fields fixed (see ``fixed`` of the constructor)."""
+        return DatagramFormat(self.root, self.type, self.fields, {**self._fixed, **fixed})
+
+    def matcher(self) -> re.Pattern:
+        """A compiled bytes regex of exactly this layout: ``fullmatch`` it against a datagram.
+
+        Group ``k + 1`` holds the text of ``keys[k]``, the last group the IPOC
+        digits. Numbers must be plain decimals (finite); anything else, or any
+        other spacing or element order, does not match (parse those with
+        :func:`parse_datagram`).
+        """
+        return re.compile(self._pattern.encode('ascii'))
 
 
 def rob_format(config: RsiConfig) -> DatagramFormat:

@@ -1,8 +1,10 @@
 """rsi_bridge: the node that moves the robot through KUKA RSI.
 
-The RSI exchange runs on its own thread (:class:`~weld_rsi_bridge.udp_server.RsiServer`);
-this node only queues commands to it and reads its snapshots, so a stalled
-executor never delays a reply.
+The RSI exchange runs in a process of its own
+(:mod:`weld_rsi_bridge.loop_process`: the UDP server and the controller, no
+ROS); this node only sends commands to it and reads the state it reports, so
+neither a stalled executor nor this process's GIL ever delays a reply, and if
+this process dies the loop sends the RSI stop signal and exits.
 
 Interfaces:
     action ``/rsi/move_linear`` (weld_interfaces/MoveLinear)
@@ -14,9 +16,7 @@ Interfaces:
 
 from __future__ import annotations
 
-import gc
 import math
-import sys
 from pathlib import Path
 
 from rcl_interfaces.msg import SetParametersResult
@@ -36,13 +36,13 @@ from weld_core.qos import COMMAND_QOS, STATE_QOS
 from weld_core.units import MM_PER_M
 from weld_interfaces.action import MoveLinear
 from weld_interfaces.msg import PoseCorrection, RobotState
-from weld_rsi_bridge.controller import MODES, RsiController
+from weld_rsi_bridge.controller import MODES
 from weld_rsi_bridge.conversions import (correction_from_msg, frame_to_stamped, state_to_msg,
                                          weave_from_goal)
 from weld_rsi_bridge.errors import MoveRejected
 from weld_rsi_bridge.protocol import load_rsi_config
 from weld_rsi_bridge.safety import SafetyLimits
-from weld_rsi_bridge.udp_server import SWITCH_INTERVAL_S, RsiServer
+from weld_rsi_bridge.loop_process import RsiLoopProcess
 
 DEFAULT_CONFIG = str(Path(__file__).resolve().parents[1] / 'config' / 'rsi' / 'sim' /
                      'RSI_EthernetConfig_relative.xml')
@@ -70,7 +70,6 @@ class RsiBridgeNode(Node):
     def __init__(self, **kwargs) -> None:
         """Create the node; ``kwargs`` go to :class:`rclpy.node.Node` (context, parameter_overrides)."""
         super().__init__('rsi_bridge', **kwargs)
-        sys.setswitchinterval(SWITCH_INTERVAL_S)     # see udp_server: replies must not wait for the GIL
         self._declare_parameters()
         config_path = self.get_parameter('rsi_config').value
         config = load_rsi_config(config_path)
@@ -82,25 +81,27 @@ class RsiBridgeNode(Node):
                 e.holdon for e in config.receive if e.tag.startswith('RKorr.')):
             self.get_logger().warning('absolute mode without HOLDON=1 on RKorr: a late cycle '
                                       'would send the robot back to the RSI start pose')
-        self.controller = RsiController(
+        self._pose_pub = self.create_publisher(PoseStamped, '/rsi/tcp_pose', STATE_QOS)
+        self._state_pub = self.create_publisher(RobotState, '/rsi/state', STATE_QOS)
+        port = self.get_parameter('port').value
+        self._stamp_from_ipoc = self.get_parameter('stamp_from_ipoc').value
+        # The RSI loop runs in a process of its own (no GIL shared with this executor);
+        # this handle stands in for both its controller and its UDP server.
+        self.server = RsiLoopProcess(
             config, self._mode, cycle_ms / 1000.0, self._limits_from_parameters(),
             stop_key=self.get_parameter('stop_signal').value,
-            rotation_speed_deg_s=self.get_parameter('rotation_speed_deg_s').value)
+            rotation_speed_deg_s=self.get_parameter('rotation_speed_deg_s').value,
+            bind_ip=self.get_parameter('bind_ip').value, port=None if port < 0 else port,
+            robot_ip=self.get_parameter('robot_ip').value,
+            watchdog_s=self.get_parameter('watchdog_ms').value / 1000.0,
+            ros_timeout_s=self.get_parameter('ros_timeout_s').value,
+            state_every=self.get_parameter('pose_publish_every_n').value,
+            on_state=self._publish_pose)
+        self.controller = self.server
         if not self.controller.has_stop_signal:
             self.get_logger().warning(f'RECEIVE of {config_path} has no '
                                       f'{self.get_parameter("stop_signal").value!r} field: '
                                       '/rsi/stop only holds the robot')
-        port = self.get_parameter('port').value
-        self._stamp_from_ipoc = self.get_parameter('stamp_from_ipoc').value
-        self._pose_pub = self.create_publisher(PoseStamped, '/rsi/tcp_pose', STATE_QOS)
-        self._state_pub = self.create_publisher(RobotState, '/rsi/state', STATE_QOS)
-        self.server = RsiServer(
-            config, self.controller, bind_ip=self.get_parameter('bind_ip').value,
-            port=None if port < 0 else port, robot_ip=self.get_parameter('robot_ip').value,
-            watchdog_s=self.get_parameter('watchdog_ms').value / 1000.0,
-            ros_timeout_s=self.get_parameter('ros_timeout_s').value,
-            on_cycle=self._publish_pose,
-            on_cycle_every=self.get_parameter('pose_publish_every_n').value)
         group = ReentrantCallbackGroup()
         self.create_subscription(PoseCorrection, '/rsi/correction', self._on_correction,
                                  COMMAND_QOS, callback_group=group)
@@ -116,13 +117,9 @@ class RsiBridgeNode(Node):
         self.create_timer(1.0 / self.get_parameter('state_rate_hz').value, self._publish_state,
                           callback_group=group, clock=steady)
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        # Everything allocated so far is permanent: keep it out of the cyclic GC's
-        # full collections, whose pauses would land on RSI replies.
-        gc.collect()
-        gc.freeze()
-        self.server.start()
         self.get_logger().info(
-            f'RSI bridge on UDP port {self.server.port} ({config_path}, {self._mode}, '
+            f'RSI bridge on UDP port {self.server.port} (loop process {self.server.pid}; '
+            f'{config_path}, {self._mode}, '
             f'{cycle_ms} ms cycle, SENTYPE {config.sentype!r}); robot: '
             f'{self.get_parameter("robot_ip").value or "the first sender"}')
 
@@ -184,20 +181,20 @@ class RsiBridgeNode(Node):
                                                reason=f'{p.name} needs 3 finite values (x, y, z mm)')
                 override[p.name] = value
             elif p.name == 'watchdog_ms':
-                self.server.watchdog.timeout_s = p.value / 1000.0
+                self.server.set_timeouts(watchdog_s=p.value / 1000.0)
             elif p.name == 'ros_timeout_s':
-                self.server.ros_timeout_s = float(p.value)
+                self.server.set_timeouts(ros_timeout_s=float(p.value))
         if override:
             if self.controller.snapshot.moving:
                 return SetParametersResult(successful=False,
                                            reason='limits cannot change while a move executes')
             try:
-                self.controller.limits = self._limits_from_parameters(override)
+                self.server.set_limits(self._limits_from_parameters(override))
             except WeldError as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)
 
-    # --- RSI thread callback -------------------------------------------------------
+    # --- loop link callback (its reader thread) ----------------------------------------
 
     def _stamp(self):
         """Stamp of a message: IPOC / 1000 s (stamp_from_ipoc) or the node clock."""
@@ -205,8 +202,8 @@ class RsiBridgeNode(Node):
             return seconds_to_stamp(self.controller.snapshot.ipoc / 1000.0)
         return self.get_clock().now().to_msg()
 
-    def _publish_pose(self, server: RsiServer) -> None:
-        frame = server.controller.snapshot.measured_frame
+    def _publish_pose(self, server: RsiLoopProcess) -> None:
+        frame = server.snapshot.measured_frame
         if frame is not None:
             self._pose_pub.publish(frame_to_stamped(frame, self._stamp()))
 
@@ -216,7 +213,7 @@ class RsiBridgeNode(Node):
         self.server.heartbeat()
         while self.server.events:
             message = self.server.events.popleft()
-            if 'stopped' in message or 'unresponsive' in message or 'failed' in message:
+            if any(word in message for word in ('stopped', 'unresponsive', 'failed', 'ended')):
                 self.get_logger().warning(message)
             else:
                 self.get_logger().info(message)
@@ -225,7 +222,9 @@ class RsiBridgeNode(Node):
         snap = self.controller.snapshot
         server = self.server
         fault = snap.fault
-        if not server.connected and server.robot_address is not None:
+        if not server.alive:
+            fault = 'the RSI loop process ended: the robot gets no replies'
+        elif not server.connected and server.robot_address is not None:
             fault = fault or 'no robot datagrams (watchdog)'
         self._state_pub.publish(state_to_msg(
             snap, self._stamp(), connected=server.connected, mode=self._mode,

@@ -3,11 +3,12 @@
 The linear controller of the reference paper: the path from the current pose
 to the target is a straight line; the distance along it follows a trapezoidal
 speed profile (triangular when the move is too short to reach cruise speed),
-and the orientation is interpolated with scipy's Slerp on the same normalised
-profile, so position and orientation arrive together. The move is sampled at
-the RSI cycle up front (vectorised), so that each 4 ms cycle is an array
-lookup. Cancelling switches to a deceleration at the move's acceleration from
-the current speed.
+and the orientation is interpolated by slerp (closed form, Rodrigues) on the
+same normalised profile, so position and orientation arrive together. The move
+is sampled at the RSI cycle in vectorised chunks of a second as it runs, so
+that planning is cheap for any length and each 4 ms cycle is an array lookup.
+Cancelling switches to a deceleration at the move's acceleration from the
+current speed.
 
 Weaving is a lateral offset across the travel direction: peak-to-peak
 ``width_mm``, ``frequency_hz``, pattern ``sine``, ``triangle`` or
@@ -25,13 +26,14 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation, Slerp
+from scipy.spatial.transform import Rotation
 
-from weld_core.frames import rotation_angle_deg
 from weld_rsi_bridge.errors import MoveRejected
 
 WEAVE_PATTERNS = ('sine', 'triangle', 'trapezoid')
 _MIN_LENGTH_MM = 1e-9
+# Poses computed at a time (1 s at 4 ms): a chunk costs ~0.1 ms, a cycle a lookup.
+CHUNK_CYCLES = 256
 
 
 @dataclass(frozen=True)
@@ -121,7 +123,10 @@ class SpeedProfile:
 class LinearMove:
     """A linear move sampled at the RSI cycle.
 
-    Call :meth:`step` once per RSI cycle; it returns the next nominal pose.
+    Call :meth:`step` once per RSI cycle (or :meth:`peek` then :meth:`advance`);
+    it returns the next nominal pose. Poses are computed in chunks of
+    :data:`CHUNK_CYCLES` cycles as the move reaches them (vectorised), so
+    planning costs the same for any length and a cycle is an array lookup.
     Not thread-safe: one owner (the RSI loop) steps it.
     """
 
@@ -157,7 +162,10 @@ class LinearMove:
         self.target_rotation = np.asarray(target_rotation, dtype=float).copy()
         delta = self.target_position_mm - self.start_position_mm
         self.length_mm = float(np.linalg.norm(delta))
-        self.angle_deg = rotation_angle_deg(self.start_rotation.T @ self.target_rotation)
+        relative = Rotation.from_matrix(self.start_rotation.T @ self.target_rotation).as_rotvec()
+        self.angle_deg = math.degrees(float(np.linalg.norm(relative)))
+        # Slerp between two orientations: start @ exp(f * log(start^T target)), in closed form.
+        self._turn_axis = relative / np.linalg.norm(relative) if self.angle_deg > 0 else np.zeros(3)
         # One normalised parameter drives both: the longer of the two (in time) sets the pace.
         self.path_length_mm = max(self.length_mm, self.angle_deg * speed_mm_s / rotation_speed_deg_s)
         self.speed_mm_s = float(speed_mm_s)
@@ -165,13 +173,18 @@ class LinearMove:
         self.weave = weave
         self._direction = delta / self.length_mm if self.length_mm > _MIN_LENGTH_MM else np.zeros(3)
         self._weave_axis = self._lateral_axis(weave) if weave is not None else None
-        self._slerp = Slerp([0.0, 1.0], Rotation.from_matrix(
-            np.stack([self.start_rotation, self.target_rotation])))
-        self._index = 0
         self.cancelled = False
         profile = SpeedProfile(self.path_length_mm, speed_mm_s, acceleration_mm_s2)
         self.peak_speed = profile.peak_speed_mm_s
-        self._plan(profile, 0.0, 0.0)
+        # The current segment: the planned profile, or after cancel() a deceleration.
+        self._profile = profile
+        self._stop: tuple[float, float] | None = None     # (s0 mm, v0 mm/s) of a deceleration
+        self._s0 = 0.0
+        self._t0 = 0.0
+        self._n = max(1, math.ceil(profile.duration_s / self.cycle_s - 1e-9))
+        self._index = 0
+        self._chunk = (0, 0)                               # [first, end) cycle indices held
+        self._cs = self._cv = self._ct = self._cpos = self._crot = self._coff = None
 
     def _lateral_axis(self, weave: WeaveSpec) -> np.ndarray:
         if not (weave.width_mm > 0 and weave.frequency_hz > 0):
@@ -192,59 +205,80 @@ class LinearMove:
                 raise MoveRejected('the weave axis is parallel to the travel direction')
         return axis / np.linalg.norm(axis)
 
-    def _plan(self, profile: SpeedProfile, s0_mm: float, t0_s: float) -> None:
-        """Sample ``s0 + profile`` from the current index on (profile offsets in distance)."""
-        n = max(1, math.ceil(profile.duration_s / self.cycle_s - 1e-9))
-        t = np.arange(1, n + 1) * self.cycle_s
-        s, v = profile.sample(t)
-        self._set_samples(s0_mm + s, v, t0_s + t)
+    # --- sampling -----------------------------------------------------------------
 
-    def _set_samples(self, s: np.ndarray, v: np.ndarray, t: np.ndarray) -> None:
-        """Precompute every cycle's pose (vectorised Slerp): a cycle is then a lookup."""
-        self._s, self._v, self._t = s, v, t
-        if self.path_length_mm <= _MIN_LENGTH_MM:
-            f = np.ones_like(s)
+    def _sample_sv(self, indices: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Distance (mm), speed (mm/s) and time since the move started (s) of cycle indices."""
+        t = (indices + 1) * self.cycle_s
+        if self._stop is None:
+            s, v = self._profile.sample(t)
         else:
-            f = np.minimum(1.0, s / self.path_length_mm)
-        self._positions = self.start_position_mm + f[:, None] * (
+            s0, v0 = self._stop
+            a = self.acceleration_mm_s2
+            t = np.minimum(t, v0 / a)
+            s = np.minimum(s0 + v0 * t - 0.5 * a * t ** 2, self.path_length_mm)
+            v = np.maximum(v0 - a * t, 0.0)
+        return self._s0 + s if self._stop is None else s, v, self._t0 + (indices + 1) * self.cycle_s
+
+    def _rotations_at(self, f: np.ndarray) -> np.ndarray:
+        """Slerp from start to target at fractions ``f`` (Rodrigues, vectorised): (n, 3, 3)."""
+        if self.angle_deg <= 0:
+            return np.broadcast_to(self.start_rotation, (len(f), 3, 3))
+        theta = np.radians(self.angle_deg) * f
+        k = self._turn_axis
+        kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+        turn = (np.eye(3) + np.sin(theta)[:, None, None] * kx
+                + (1.0 - np.cos(theta))[:, None, None] * (kx @ kx))
+        return self.start_rotation @ turn
+
+    def _load(self, index: int) -> None:
+        """Compute the chunk of poses that starts at ``index``."""
+        end = min(self._n, index + CHUNK_CYCLES)
+        indices = np.arange(index, end)
+        s, v, t = self._sample_sv(indices)
+        f = np.ones_like(s) if self.path_length_mm <= _MIN_LENGTH_MM else \
+            np.minimum(1.0, s / self.path_length_mm)
+        positions = self.start_position_mm + f[:, None] * (
             self.target_position_mm - self.start_position_mm)
-        if self.angle_deg > 0:
-            self._rotations = self._slerp(f).as_matrix()
-        else:
-            self._rotations = np.broadcast_to(self.start_rotation, (len(s), 3, 3))
-        end = f >= 1.0
-        self._positions[end] = self.target_position_mm
-        if self.angle_deg > 0:
-            self._rotations[end] = self.target_rotation
+        rotations = np.array(self._rotations_at(f))
+        at_end = f >= 1.0
+        positions[at_end] = self.target_position_mm
+        rotations[at_end] = self.target_rotation
         if self._weave_axis is not None and self.peak_speed > 0:
             shape = weave_shape(self.weave.pattern, self.weave.frequency_hz * t)
             amplitude = 0.5 * self.weave.width_mm * (v / self.peak_speed) * shape
-            self._offsets = amplitude[:, None] * self._weave_axis
+            self._coff = amplitude[:, None] * self._weave_axis
         else:
-            self._offsets = None
-        self._index = 0
+            self._coff = None
+        self._cs, self._cv, self._ct = s, v, t
+        self._cpos, self._crot = positions, rotations
+        self._chunk = (index, end)
 
-    def _stop_profile(self, s0_mm: float, v0_mm_s: float) -> tuple[np.ndarray, np.ndarray, int]:
-        a = self.acceleration_mm_s2
-        n = max(1, math.ceil(v0_mm_s / a / self.cycle_s - 1e-9))
-        t = np.minimum(np.arange(1, n + 1) * self.cycle_s, v0_mm_s / a)
-        s = np.minimum(s0_mm + v0_mm_s * t - 0.5 * a * t ** 2, self.path_length_mm)
-        return s, np.maximum(v0_mm_s - a * t, 0.0), n
+    def _local(self, index: int) -> int:
+        first, end = self._chunk
+        if not first <= index < end:
+            self._load(index)
+            first = index
+        return index - first
 
     @property
     def done(self) -> bool:
         """True when the last sample has been stepped."""
-        return self._index >= len(self._s)
+        return self._index >= self._n
 
     @property
     def distance_mm(self) -> float:
         """Normalised-path distance covered so far, mm."""
-        return float(self._s[self._index - 1]) if self._index > 0 else 0.0
+        if self._index <= 0:
+            return self._s0 if self._stop is None else self._stop[0]
+        return float(self._cs[self._local(self._index - 1)])
 
     @property
     def speed_now_mm_s(self) -> float:
         """Path speed at the last step, mm/s."""
-        return float(self._v[self._index - 1]) if self._index > 0 else 0.0
+        if self._index <= 0:
+            return 0.0 if self._stop is None else self._stop[1]
+        return float(self._cv[self._local(self._index - 1)])
 
     @property
     def progress(self) -> float:
@@ -273,17 +307,34 @@ class LinearMove:
             self.cancelled = True
             return
         self.cancelled = True
-        s, v, _ = self._stop_profile(self.distance_mm, self.speed_now_mm_s)
-        t0 = float(self._t[self._index - 1]) if self._index > 0 else 0.0
-        self._set_samples(s, v, t0 + np.arange(1, len(s) + 1) * self.cycle_s)
+        s0, v0 = self.distance_mm, self.speed_now_mm_s
+        t0 = float(self._ct[self._local(self._index - 1)]) if self._index > 0 else self._t0
+        self._stop = (s0, v0)
+        self._t0 = t0
+        self._n = max(1, math.ceil(v0 / self.acceleration_mm_s2 / self.cycle_s - 1e-9))
+        self._index = 0
+        self._chunk = (0, 0)
 
     def pose_at_distance(self, s_mm: float) -> tuple[np.ndarray, np.ndarray]:
         """Nominal (rotation, position mm) at path distance ``s_mm`` (no weave)."""
         f = 1.0 if self.path_length_mm <= _MIN_LENGTH_MM else min(1.0, s_mm / self.path_length_mm)
         if f >= 1.0:
             return self.target_rotation, self.target_position_mm
-        rotation = self._slerp([f]).as_matrix()[0] if self.angle_deg > 0 else self.start_rotation
+        rotation = np.array(self._rotations_at(np.array([f]))[0])
         return rotation, self.start_position_mm + f * (self.target_position_mm - self.start_position_mm)
+
+    def peek(self) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """The pose of the next cycle without advancing (see :meth:`step`)."""
+        if self.done:
+            rotation, position = self.pose_at_distance(self.distance_mm)
+            return rotation, position, None
+        i = self._local(self._index)
+        return self._crot[i], self._cpos[i], None if self._coff is None else self._coff[i]
+
+    def advance(self) -> None:
+        """Move on one cycle (after :meth:`peek`)."""
+        if not self.done:
+            self._index += 1
 
     def step(self) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """Advance one RSI cycle.
@@ -292,10 +343,6 @@ class LinearMove:
             (rotation 3x3, nominal position mm, weave offset mm or None) in base;
             the commanded position is nominal + weave (+ sensor corrections).
         """
-        if self.done:
-            rotation, position = self.pose_at_distance(self.distance_mm)
-            return rotation, position, None
-        i = self._index
-        self._index += 1
-        offset = None if self._offsets is None else self._offsets[i]
-        return self._rotations[i], self._positions[i], offset
+        pose = self.peek()
+        self.advance()
+        return pose

@@ -1,0 +1,472 @@
+"""The RSI answering loop in a process of its own, and the ROS node's handle on it.
+
+The bridge node's executor threads and the RSI loop would share one GIL in one
+process; a callback holding it delays a reply. So the loop
+(:class:`~weld_rsi_bridge.udp_server.RsiServer` with its
+:class:`~weld_rsi_bridge.controller.RsiController`) runs in a child Python
+process (``python -m weld_rsi_bridge.loop_process``) that imports no ROS at
+all, and the node talks to it through :class:`RsiLoopProcess`, which offers the
+controller's interface (``plan_move``, ``submit``, ``snapshot``) and the
+server's (``port``, ``connected``, counters, ``events``, ``heartbeat``,
+``shutdown``).
+
+The link is one ``AF_UNIX`` ``SOCK_SEQPACKET`` socket pair (one pickled tuple
+per message, order kept):
+
+* node -> loop: commands (``('move', id, spec)``, ``('cancel', id)``,
+  ``('correct', ...)``, ``('stop', reason)``, ``('reset',)``,
+  ``('clear_correction',)``, ``('limits', SafetyLimits)``), ``('heartbeat',)``,
+  ``('settings', watchdog_s, ros_timeout_s)``, ``('shutdown', send_stop, linger_s)``.
+  The loop reads them without blocking after each reply, before it prepares
+  the next one, so a command takes effect within two cycles.
+* loop -> node: ``('state', ...)`` every ``state_every`` replies (dropped, never
+  waited for, when the node does not read), ``('done', id, ...)`` when a move
+  ends and ``('event', text)`` (queued until the node reads them).
+
+The UDP socket is bound by the node (so a bad port fails there) and handed to
+the child. The child never outlives the node's will: when the link closes
+(the node process died, even by SIGKILL) or on SIGTERM it answers with the RSI
+stop signal for ``linger`` and exits; SIGINT (a terminal's Ctrl-C reaching the
+whole process group) is left to the node, which stops it through the link.
+"""
+
+from __future__ import annotations
+
+import collections
+import gc
+import itertools
+import pickle
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from weld_rsi_bridge.controller import ControllerSnapshot, MoveHandle, RsiController
+from weld_rsi_bridge.errors import MoveRejected, RsiConfigError
+from weld_rsi_bridge.protocol import RsiConfig
+from weld_rsi_bridge.safety import SafetyLimits, check_move
+from weld_rsi_bridge.trajectory import LinearMove, WeaveSpec
+
+_MAX_MESSAGE = 1 << 16
+_LINGER_S = 0.2
+
+
+class LoopProcessError(RsiConfigError):
+    """The RSI loop process could not start (the message says why)."""
+
+
+# --- the child ---------------------------------------------------------------------
+
+
+class _ChildLink:
+    """The loop process's end of the link: commands in, state out, never blocking."""
+
+    def __init__(self, ipc: socket.socket, server, state_every: int):
+        self.ipc = ipc
+        self.server = server
+        self.state_every = max(1, int(state_every))
+        self.handles: dict[int, MoveHandle] = {}
+        self.outbox: collections.deque[bytes] = collections.deque()
+        self.dropped_states = 0
+        self._count = 0
+        self._events_seen = 0
+
+    def _poll(self) -> None:
+        server, controller = self.server, self.server.controller
+        while True:
+            try:
+                data = self.ipc.recv(_MAX_MESSAGE)
+            except BlockingIOError:
+                return
+            except OSError:
+                data = b''
+            if not data:
+                if server._exit_at is None:
+                    server.request_exit('the ROS node is gone', True, _LINGER_S)
+                return
+            message = pickle.loads(data)
+            kind = message[0]
+            if kind == 'heartbeat':
+                server.heartbeat()
+            elif kind == 'move':
+                _, move_id, spec = message
+                try:
+                    handle = MoveHandle(LinearMove(*spec))
+                except MoveRejected as exc:
+                    self._send_important(('done', move_id, False, f'refused: {exc}', None,
+                                          float('nan'), float('nan'), 0.0, 0.0,
+                                          controller.snapshot, controller._nominal))
+                    continue
+                handle.move_id = move_id
+                self.handles[move_id] = handle
+                controller.submit(('move', handle))
+            elif kind == 'cancel':
+                handle = self.handles.get(message[1])
+                if handle is not None:
+                    controller.submit(('cancel', handle))
+            elif kind == 'settings':
+                server.watchdog.timeout_s = float(message[1])
+                server.ros_timeout_s = float(message[2])
+            elif kind == 'shutdown':
+                server.request_exit('the bridge is shutting down', bool(message[1]),
+                                    float(message[2]))
+            else:
+                controller.submit(message)
+
+    def _send_important(self, message: tuple) -> None:
+        self.outbox.append(pickle.dumps(message, pickle.HIGHEST_PROTOCOL))
+
+    def _flush(self) -> bool:
+        """Send queued messages; False if the link is full."""
+        while self.outbox:
+            try:
+                self.ipc.send(self.outbox[0])
+            except BlockingIOError:
+                return False
+            except OSError:
+                self.outbox.clear()
+                return False
+            self.outbox.popleft()
+        return True
+
+    def _state(self) -> bytes:
+        server, controller = self.server, self.server.controller
+        handle = controller._handle or controller._finishing
+        progress = None if handle is None or not hasattr(handle, 'move_id') else (
+            handle.move_id, handle.progress, handle.remaining_mm, handle.current_frame)
+        nominal = controller._nominal
+        return pickle.dumps(
+            ('state', controller.snapshot, nominal, progress,
+             (server.received, server.replied, server.fast_replies, server.malformed,
+              server.foreign, server.gaps, server.connected, server.robot_address,
+              self.dropped_states)), pickle.HIGHEST_PROTOCOL)
+
+    def exchange(self, force_state: bool = False) -> None:
+        """Read commands, report finished moves and events, and (every Nth call) the state."""
+        self._poll()
+        controller, server = self.server.controller, self.server
+        while controller.finished:
+            handle = controller.finished.popleft()
+            move_id = getattr(handle, 'move_id', None)
+            if move_id is None:
+                continue
+            self.handles.pop(move_id, None)
+            # With the state after it, so that the node plans the next move from here.
+            self._send_important(('done', move_id, handle.success, handle.message,
+                                  handle.final_frame, handle.position_error_mm,
+                                  handle.orientation_error_deg, handle.progress,
+                                  handle.remaining_mm, controller.snapshot, controller._nominal))
+        while server.events:
+            self._send_important(('event', server.events.popleft()))
+        self._count += 1
+        if not self._flush():
+            return
+        if force_state or self._count % self.state_every == 0:
+            try:
+                self.ipc.send(self._state())
+            except BlockingIOError:
+                self.dropped_states += 1
+            except OSError:
+                pass
+
+    def on_cycle(self, server) -> None:
+        self.exchange()
+
+    def on_idle(self, server) -> None:
+        self.exchange(force_state=True)
+
+
+def child_main(udp_fd: int, ipc_fd: int) -> int:
+    """The loop process: read the set-up from the link, then answer until told or orphaned.
+
+    Args:
+        udp_fd: File descriptor of the bound UDP socket.
+        ipc_fd: File descriptor of this end of the SEQPACKET link.
+
+    Returns:
+        The exit code (0; 2 when the set-up is invalid).
+    """
+    from weld_rsi_bridge.udp_server import RsiServer
+    from weld_core.errors import WeldError
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    ipc = socket.socket(fileno=ipc_fd)
+    udp = socket.socket(fileno=udp_fd)
+    setup = pickle.loads(ipc.recv(_MAX_MESSAGE))
+    try:
+        controller = RsiController(setup['config'], setup['mode'], setup['cycle_s'],
+                                   setup['limits'], stop_key=setup['stop_key'],
+                                   rotation_speed_deg_s=setup['rotation_speed_deg_s'])
+    except WeldError as exc:
+        ipc.send(pickle.dumps(('error', str(exc))))
+        return 2
+    link: _ChildLink | None = None
+    server = RsiServer(setup['config'], controller, robot_ip=setup['robot_ip'],
+                       watchdog_s=setup['watchdog_s'], ros_timeout_s=setup['ros_timeout_s'],
+                       on_cycle=lambda s: link.on_cycle(s), on_idle=lambda s: link.on_idle(s),
+                       sock=udp)
+    link = _ChildLink(ipc, server, setup['state_every'])
+
+    def on_term(signum, frame):
+        server.request_exit('the RSI loop process was terminated', True, _LINGER_S)
+
+    signal.signal(signal.SIGTERM, on_term)
+    ipc.send(pickle.dumps(('ready', controller.has_stop_signal)))
+    ipc.setblocking(False)
+    # Everything allocated so far is permanent: keep it out of the cyclic GC's
+    # full collections, whose pauses would land on replies.
+    gc.collect()
+    gc.freeze()
+    server.serve()
+    link.exchange(force_state=True)
+    udp.close()
+    ipc.close()
+    return 0
+
+
+# --- the node's side ----------------------------------------------------------------
+
+
+class RsiLoopProcess:
+    """Starts the loop process and stands in for its controller and server (see the module docstring).
+
+    Attributes:
+        snapshot: The controller's latest snapshot (replaced on each state message).
+        events: Log messages from the loop (deque of str; drained by the node).
+        received, replied, fast_replies, malformed, foreign, gaps: The loop's counters.
+        connected: Robot datagrams arriving (loop's watchdog).
+        robot_address: (ip, port) being answered, None before the first datagram.
+        alive: False once the loop process has ended.
+    """
+
+    def __init__(self, config: RsiConfig, mode: str, cycle_s: float, limits: SafetyLimits,
+                 stop_key: str = 'Stop', rotation_speed_deg_s: float = 60.0,
+                 bind_ip: str = '0.0.0.0', port: int | None = None, robot_ip: str = '',
+                 watchdog_s: float = 0.1, ros_timeout_s: float = 3.0, state_every: int = 1,
+                 on_state: Callable[[RsiLoopProcess], None] | None = None,
+                 start_timeout_s: float = 60.0):
+        """Bind the UDP socket, start the loop process and wait until it serves.
+
+        Args:
+            config: The RSI configuration (PORT used unless ``port`` is given).
+            mode: ``relative`` or ``absolute``.
+            cycle_s: RSI cycle, s.
+            limits: Safety limits.
+            stop_key: RECEIVE field of the RSI stop signal.
+            rotation_speed_deg_s: Highest orientation speed of moves, deg/s.
+            bind_ip: Local address.
+            port: Local UDP port; None for the config's, 0 for any free one.
+            robot_ip: The robot's IP; '' locks onto the first sender.
+            watchdog_s: Robot silence that counts as disconnected, s.
+            ros_timeout_s: Heartbeat silence after which the loop sends the stop, s (0: off).
+            state_every: Send the state every N replies (each one calls ``on_state``).
+            on_state: Called on the reader thread after each state message (publishing).
+            start_timeout_s: Wait this long for the process to serve, s.
+
+        Raises:
+            OSError: The UDP socket cannot be bound.
+            LoopProcessError: The process did not start or refused the set-up.
+        """
+        self.mode = mode
+        self.cycle_s = float(cycle_s)
+        self.limits = limits
+        self.rotation_speed_deg_s = float(rotation_speed_deg_s)
+        self.on_state = on_state
+        self.snapshot = ControllerSnapshot()
+        self.events: collections.deque[str] = collections.deque(maxlen=1000)
+        self.received = self.replied = self.fast_replies = 0
+        self.malformed = self.foreign = self.gaps = self.dropped_states = 0
+        self.connected = False
+        self.robot_address: tuple[str, int] | None = None
+        self.alive = True
+        self._nominal: tuple[np.ndarray, np.ndarray] | None = None
+        self._handles: dict[int, MoveHandle] = {}
+        self._ids = itertools.count(1)
+        self._send_lock = threading.Lock()
+        self._watchdog_s, self._ros_timeout_s = float(watchdog_s), float(ros_timeout_s)
+        udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            udp.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+            udp.bind((bind_ip, config.port if port is None else port))
+            self.port: int = udp.getsockname()[1]
+            self._ipc, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+            try:
+                self._process = subprocess.Popen(
+                    [sys.executable, '-m', 'weld_rsi_bridge.loop_process', str(udp.fileno()),
+                     str(child.fileno())], pass_fds=(udp.fileno(), child.fileno()))
+            finally:
+                child.close()
+        finally:
+            udp.close()            # the child holds its own descriptor
+        self._send({'config': config, 'mode': mode, 'cycle_s': self.cycle_s, 'limits': limits,
+                    'stop_key': stop_key, 'rotation_speed_deg_s': self.rotation_speed_deg_s,
+                    'robot_ip': robot_ip, 'watchdog_s': watchdog_s,
+                    'ros_timeout_s': ros_timeout_s, 'state_every': state_every})
+        self._ipc.settimeout(start_timeout_s)
+        try:
+            reply = pickle.loads(self._ipc.recv(_MAX_MESSAGE) or pickle.dumps(('error', 'exited')))
+        except (TimeoutError, OSError) as exc:
+            self._process.kill()
+            raise LoopProcessError(f'the RSI loop process did not start: {exc}') from exc
+        if reply[0] != 'ready':
+            self._process.wait(timeout=5)
+            raise LoopProcessError(f'the RSI loop process refused the set-up: {reply[1]}')
+        self.has_stop_signal = bool(reply[1])
+        self._ipc.settimeout(None)
+        self._reader = threading.Thread(target=self._read, name='rsi_link', daemon=True)
+        self._reader.start()
+
+    # --- the controller's interface --------------------------------------------------
+
+    def plan_move(self, target_rotation: np.ndarray, target_position_mm: np.ndarray,
+                  speed_mm_s: float, acceleration_mm_s2: float,
+                  weave: WeaveSpec | None = None) -> MoveHandle:
+        """Plan a move from the loop's current nominal pose and check it (as RsiController.plan_move).
+
+        Raises:
+            MoveRejected: No robot connection yet, RSI stopped, the loop gone, or a limit broken.
+        """
+        if not self.alive:
+            raise MoveRejected('the RSI loop process has ended')
+        nominal = self._nominal
+        if nominal is None:
+            raise MoveRejected('no robot datagram received yet: the start pose is unknown')
+        if self.snapshot.stopped:
+            raise MoveRejected('RSI stop is active: reset it first')
+        move = LinearMove(nominal[0].copy(), nominal[1].copy(), target_rotation,
+                          target_position_mm, speed_mm_s, acceleration_mm_s2, self.cycle_s,
+                          self.rotation_speed_deg_s, weave)
+        check_move(self.limits, move)
+        return MoveHandle(move)
+
+    def submit(self, command: tuple) -> None:
+        """Send a command to the loop (the RsiController.submit commands; never blocks long)."""
+        kind = command[0]
+        if kind == 'move':
+            handle: MoveHandle = command[1]
+            move_id = next(self._ids)
+            handle.move_id = move_id
+            self._handles[move_id] = handle
+            m = handle.move
+            spec = (m.start_rotation, m.start_position_mm, m.target_rotation,
+                    m.target_position_mm, m.speed_mm_s, m.acceleration_mm_s2, m.cycle_s,
+                    self.rotation_speed_deg_s, m.weave)
+            if not self._send(('move', move_id, spec)):
+                self._fail(move_id, 'the RSI loop process has ended')
+        elif kind == 'cancel':
+            self._send(('cancel', getattr(command[1], 'move_id', None)))
+        elif kind == 'limits':
+            self.limits = command[1]
+            self._send(command)
+        else:
+            self._send(command)
+
+    def set_limits(self, limits: SafetyLimits) -> None:
+        """New safety limits (checked here on planning, in the loop every cycle)."""
+        self.submit(('limits', limits))
+
+    # --- the server's interface -------------------------------------------------------
+
+    def heartbeat(self) -> None:
+        """Tell the loop the ROS side is alive (call from a ROS timer)."""
+        self._send(('heartbeat',))
+
+    def set_timeouts(self, watchdog_s: float | None = None, ros_timeout_s: float | None = None) -> None:
+        """Change the robot watchdog and the ROS heartbeat timeout, s."""
+        if watchdog_s is not None:
+            self._watchdog_s = float(watchdog_s)
+        if ros_timeout_s is not None:
+            self._ros_timeout_s = float(ros_timeout_s)
+        self._send(('settings', self._watchdog_s, self._ros_timeout_s))
+
+    def shutdown(self, send_stop: bool = True, linger_s: float = 0.1) -> None:
+        """End the loop process; first it answers ``linger_s`` with the stop signal."""
+        self._send(('shutdown', send_stop, linger_s))
+        try:
+            self._process.wait(timeout=linger_s + 5.0)
+        except subprocess.TimeoutExpired:
+            self._process.kill()
+            self._process.wait()
+        try:
+            self._ipc.close()
+        except OSError:
+            pass
+
+    @property
+    def pid(self) -> int:
+        """Process id of the loop process."""
+        return self._process.pid
+
+    # --- the link ---------------------------------------------------------------------
+
+    def _send(self, message) -> bool:
+        data = pickle.dumps(message, pickle.HIGHEST_PROTOCOL)
+        with self._send_lock:
+            try:
+                self._ipc.send(data)
+                return True
+            except OSError:
+                return False
+
+    def _fail(self, move_id: int, message: str) -> None:
+        handle = self._handles.pop(move_id, None)
+        if handle is not None:
+            handle.success = False
+            handle.message = message
+            handle.done.set()
+
+    def _read(self) -> None:
+        while True:
+            try:
+                data = self._ipc.recv(_MAX_MESSAGE)
+            except OSError:
+                data = b''
+            if not data:
+                break
+            message = pickle.loads(data)
+            kind = message[0]
+            if kind == 'state':
+                _, snapshot, nominal, progress, counters = message
+                (self.received, self.replied, self.fast_replies, self.malformed, self.foreign,
+                 self.gaps, self.connected, self.robot_address, self.dropped_states) = counters
+                self._nominal = nominal
+                self.snapshot = snapshot
+                if progress is not None:
+                    handle = self._handles.get(progress[0])
+                    if handle is not None:
+                        handle.progress, handle.remaining_mm, handle.current_frame = progress[1:]
+                if self.on_state is not None:
+                    try:
+                        self.on_state(self)
+                    except Exception as exc:  # noqa: BLE001 - publishing must not end the link
+                        self.events.append(f'on_state failed: {exc!r}')
+            elif kind == 'done':
+                (_, move_id, success, text, frame, position_error_mm, orientation_error_deg,
+                 progress, remaining_mm, snapshot, nominal) = message
+                self._nominal = nominal
+                self.snapshot = snapshot
+                handle = self._handles.pop(move_id, None)
+                if handle is not None:
+                    handle.success, handle.message, handle.final_frame = success, text, frame
+                    handle.position_error_mm = position_error_mm
+                    handle.orientation_error_deg = orientation_error_deg
+                    handle.progress, handle.remaining_mm = progress, remaining_mm
+                    if frame is not None:
+                        handle.current_frame = frame
+                    handle.done.set()
+            elif kind == 'event':
+                self.events.append(message[1])
+        self.alive = False
+        self.connected = False
+        self.events.append('the RSI loop process ended: no more replies to the robot')
+        for move_id in list(self._handles):
+            self._fail(move_id, 'the RSI loop process ended')
+
+
+if __name__ == '__main__':
+    sys.exit(child_main(int(sys.argv[1]), int(sys.argv[2])))
