@@ -45,7 +45,8 @@ from weld_core.errors import WeldError
 from weld_core.frames import rotation_angle_deg, rotation_x, rotation_y, rotation_z
 from weld_rsi_bridge.errors import MalformedDatagram
 from weld_rsi_bridge.protocol import (CARTESIAN_AXES, JOINT_AXES, RsiConfig, apply_correction,
-                                      frame_to_rp, parse_datagram, rob_format, rp_to_frame)
+                                      frame_to_rp, parse_datagram, rob_format, rp_to_frame,
+                                      sen_format)
 
 KSS29002 = 'KSS29002'
 
@@ -101,12 +102,17 @@ def forward_kinematics(model: KinematicModel, joints_deg: tuple[float, ...]) -> 
 
 def inverse_kinematics(model: KinematicModel, rotation: np.ndarray,
                        position_mm: np.ndarray) -> tuple[float, ...] | None:
-    """Joint angles A1..A6 (deg) of a TCP pose: elbow up, A5 >= 0; None when out of reach."""
-    x_axis = rotation[:, 0]
-    wrist = np.asarray(position_mm, dtype=float) - (model.d6 + model.tool_x_mm) * x_axis
-    a1 = -math.atan2(wrist[1], wrist[0])
-    r = math.hypot(wrist[0], wrist[1]) - model.a1
-    z = wrist[2] - model.d1
+    """Joint angles A1..A6 (deg) of a TCP pose: elbow up, A5 >= 0; None when out of reach.
+
+    Plain float arithmetic (it runs every cycle of the simulated controller).
+    """
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotation.tolist()
+    reach = model.d6 + model.tool_x_mm
+    px, py, pz = (float(v) for v in position_mm)
+    wx, wy, wz = px - reach * r00, py - reach * r10, pz - reach * r20    # wrist centre
+    a1 = -math.atan2(wy, wx)
+    r = math.hypot(wx, wy) - model.a1
+    z = wz - model.d1
     l3 = math.hypot(model.a3, model.d4)
     phi = math.atan2(model.a3, model.d4)
     cos_gamma = (r * r + z * z - model.a2 ** 2 - l3 ** 2) / (2.0 * model.a2 * l3)
@@ -116,13 +122,22 @@ def inverse_kinematics(model: KinematicModel, rotation: np.ndarray,
     alpha = math.atan2(z, r) + math.atan2(l3 * math.sin(gamma), model.a2 + l3 * math.cos(gamma))
     a2 = -alpha
     a3 = gamma + phi
-    r03 = rotation_z(math.degrees(-a1)) @ rotation_y(math.degrees(a2 + a3))
-    m = r03.T @ rotation
-    b = math.acos(max(-1.0, min(1.0, m[0, 0])))
+    # m = (Rz(-A1) Ry(A2 + A3))^T R, only the entries the wrist angles need.
+    ct, st = math.cos(-a1), math.sin(-a1)
+    cp, sp = math.cos(a2 + a3), math.sin(a2 + a3)
+    # Columns of r03: (ct cp, st cp, -sp), (-st, ct, 0), (ct sp, st sp, cp).
+    m00 = ct * cp * r00 + st * cp * r10 - sp * r20
+    m01 = ct * cp * r01 + st * cp * r11 - sp * r21
+    m02 = ct * cp * r02 + st * cp * r12 - sp * r22
+    m10 = -st * r00 + ct * r10
+    m11 = -st * r01 + ct * r11
+    m20 = ct * sp * r00 + st * sp * r10 + cp * r20
+    m21 = ct * sp * r01 + st * sp * r11 + cp * r21
+    b = math.acos(max(-1.0, min(1.0, m00)))
     if abs(math.sin(b)) < 1e-9:
-        a, c = 0.0, math.atan2(m[2, 1], m[1, 1])
+        a, c = 0.0, math.atan2(m21, m11)
     else:
-        a, c = math.atan2(m[1, 0], -m[2, 0]), math.atan2(m[0, 1], m[0, 2])
+        a, c = math.atan2(m10, -m20), math.atan2(m01, m02)
     return tuple(math.degrees(v) for v in (a1, a2, a3, -a, b, -c))
 
 
@@ -187,8 +202,6 @@ class RsiRobot:
         self.limits = limits or CorrectionLimits()
         self.model = model or KinematicModel()
         self.joints_every_n_cycles = max(1, int(joints_every_n_cycles))
-        self.format = rob_format(config)
-        self._plan = self._plan_datagram()
         holdon = config.receive_holdon()
         self._korr_keys = [f'RKorr.{a}' for a in CARTESIAN_AXES]
         missing = [k for k in self._korr_keys if k not in holdon]
@@ -197,6 +210,11 @@ class RsiRobot:
         self._holdon = holdon
         self._receive_elements = tuple(dict.fromkeys(k.split('.')[0] for k in holdon))
         self.stop_key = stop_key if stop_key in holdon else None
+        # Fast reader of replies in exactly the layout the PC side formats from this config.
+        sen = sen_format(config)
+        self._sen_match = sen.matcher().fullmatch
+        self._sen_groups = [(key, i + 1) for i, key in enumerate(sen.keys) if key in holdon]
+        self._sen_ipoc_group = len(sen.keys) + 1
         self.ipoc = int(ipoc_start)
         self.sim_time_s = 0.0
         self.cycles = 0
@@ -224,12 +242,34 @@ class RsiRobot:
         self._rotation_bound_deg = 0.0
         self._since_joints = 0
         self._reply = None
+        self._build_datagram_format()
 
     # --- one cycle -------------------------------------------------------------
 
+    def _build_datagram_format(self) -> None:
+        """The <Rob> template with what stays constant while RSI runs written in once.
+
+        RSol and ASPos (the interpolator's setpoint under RSI_MOVECORR) and the
+        elements not simulated are fixed; RIst, AIPos, Delay and Digout stay
+        slots. The datagram's head is re-formatted only when one of those changed.
+        """
+        base = rob_format(self.config)
+        fixed = {}
+        for key, (source, index) in zip(base.keys, self._plan_datagram()):
+            if source == 'RSol':
+                fixed[key] = self.start_frame[index]
+            elif source == 'ASPos':
+                fixed[key] = self.start_joints[index]
+            elif source == 'zero':
+                fixed[key] = 0
+        self.format = base.with_fixed(fixed)
+        self._dynamic = [plan for key, plan in zip(base.keys, self._plan_datagram())
+                         if key not in fixed]
+        self._head: bytes | None = None
+
     def _plan_datagram(self) -> list[tuple[str, int]]:
         plan = []
-        for key in self.format.keys:
+        for key in rob_format(self.config).keys:
             element, _, axis = key.partition('.')
             if element in ('RIst', 'RSol'):
                 plan.append((element, CARTESIAN_AXES.index(axis)))
@@ -245,19 +285,20 @@ class RsiRobot:
 
     def datagram(self) -> bytes:
         """The ``<Rob>`` datagram of the current cycle."""
-        sources = {'RIst': self.frame, 'RSol': self.start_frame, 'AIPos': self.joints,
-                   'ASPos': self.start_joints}
-        values = []
-        for source, index in self._plan:
-            if source == 'Delay':
-                values.append(self.delay)
-            elif source == 'Digout':
-                values.append((self.digital_outputs >> index) & 1)
-            elif source == 'zero':
-                values.append(0)
-            else:
-                values.append(sources[source][index])
-        return self.format.format(tuple(values), self.ipoc)
+        head = self._head
+        if head is None:
+            values = []
+            for source, index in self._dynamic:
+                if source == 'RIst':
+                    values.append(self.frame[index])
+                elif source == 'AIPos':
+                    values.append(self.joints[index])
+                elif source == 'Delay':
+                    values.append(self.delay)
+                elif source == 'Digout':
+                    values.append((self.digital_outputs >> index) & 1)
+            head = self._head = self.format.format_head(tuple(values))
+        return head + b'%d' % self.ipoc + self.format.tail
 
     def offer_reply(self, data: bytes) -> str:
         """Take a PC reply received during the current cycle.
@@ -266,6 +307,15 @@ class RsiRobot:
             ``accepted``, ``wrong_ipoc``, ``malformed`` or ``duplicate`` (a second
             reply in the same cycle is ignored).
         """
+        m = self._sen_match(data)
+        if m is not None:
+            # The layout this config implies, numbers checked by the pattern: no parser needed.
+            if int(m.group(self._sen_ipoc_group)) != self.ipoc:
+                return 'wrong_ipoc'
+            if self._reply is not None:
+                return 'duplicate'
+            self._reply = {key: float(m.group(g)) for key, g in self._sen_groups}
+            return 'accepted'
         try:
             datagram = parse_datagram(data, 'Sen', self._receive_elements)
             fields = {k: datagram.values[k] for k in self._holdon if k in datagram.values}
@@ -291,11 +341,13 @@ class RsiRobot:
             if reply is None:
                 self.delay += 1
                 self.late_in_row += 1
+                self._head = None
                 fields = {k: (self._last_fields[k] if self._holdon[k] else 0.0)
                           for k in self._holdon}
             else:
                 self.late_in_row = 0
-                fields = {k: float(reply.get(k, self._last_fields[k])) for k in self._holdon}
+                fields = reply if len(reply) == len(self._holdon) else \
+                    {k: float(reply.get(k, self._last_fields[k])) for k in self._holdon}
             self._last_fields = fields
             if self.late_in_row >= self.timeout_cycles:
                 self._stop(f'{KSS29002}: {self.late_in_row} late RSI packets in a row '
@@ -305,8 +357,9 @@ class RsiRobot:
                     self._stop('stop signal received from the sensor')
                 else:
                     dio = fields.get('DiO')
-                    if isinstance(dio, float):
+                    if isinstance(dio, float) and int(dio) != self.digital_outputs:
                         self.digital_outputs = int(dio)
+                        self._head = None
                     self._apply(tuple(fields[k] for k in self._korr_keys))
         self._reply = None
         self.ipoc += self.cycle_ms
@@ -320,6 +373,9 @@ class RsiRobot:
     def _apply(self, correction: tuple[float, ...]) -> None:
         lim = self.limits
         rotates = correction[3] != 0.0 or correction[4] != 0.0 or correction[5] != 0.0
+        if self.mode == 'relative' and not rotates:
+            self._translate(correction[0], correction[1], correction[2])
+            return
         if self.mode == 'absolute':
             if correction == self._last_absolute:
                 return                                     # holding: nothing moves
@@ -327,38 +383,59 @@ class RsiRobot:
             step_deg = rotation_angle_deg(new_r @ self.rotation.T)
             offset_deg = rotation_angle_deg(new_r @ self.start_rotation.T) if rotates else 0.0
         else:
-            if not rotates and correction[0] == 0.0 and correction[1] == 0.0 and correction[2] == 0.0:
-                return                                     # a zero increment holds
-            if rotates:
-                new_r, new_p = apply_correction(self.rotation, self.position_mm, correction)
-                step_deg = rotation_angle_deg(new_r @ self.rotation.T)
-            else:
-                new_r = self.rotation
-                new_p = self.position_mm + np.array(correction[:3])
-                step_deg = 0.0
+            new_r, new_p = apply_correction(self.rotation, self.position_mm, correction)
+            step_deg = rotation_angle_deg(new_r @ self.rotation.T)
             # Sum of step angles bounds the total rotation: the exact angle only near the limit.
             self._rotation_bound_deg += step_deg
             offset_deg = rotation_angle_deg(new_r @ self.start_rotation.T) \
                 if self._rotation_bound_deg > lim.max_offset_deg else 0.0
-        step_mm = float(np.linalg.norm(new_p - self.position_mm))
+        dx, dy, dz = (new_p - self.position_mm).tolist()
+        step_mm = math.sqrt(dx * dx + dy * dy + dz * dz)
         offset = new_p - self.start_position_mm
         if step_mm > lim.max_step_mm or step_deg > lim.max_step_deg:
             self._stop(f'correction limit: step {step_mm:.4f} mm / {step_deg:.4f} deg in one cycle '
                        f'(limits {lim.max_step_mm} mm / {lim.max_step_deg} deg)')
             return
-        if np.any(np.abs(offset) > lim.max_offset_mm) or offset_deg > lim.max_offset_deg:
+        if max(abs(v) for v in offset.tolist()) > lim.max_offset_mm or offset_deg > lim.max_offset_deg:
             self._stop(f'correction limit: offset {np.round(offset, 3).tolist()} mm / '
                        f'{offset_deg:.3f} deg from the RSI start (limits {lim.max_offset_mm} mm / '
                        f'{lim.max_offset_deg} deg)')
             return
         if self.mode == 'absolute':
             self._last_absolute = correction
-        self.rotation, self.position_mm = new_r, new_p
         self.frame = rp_to_frame(new_r, new_p)
+        self._moved(new_r, new_p)
+
+    def _translate(self, dx: float, dy: float, dz: float) -> None:
+        """A relative correction without rotation, in plain floats (the common cycle)."""
+        if dx == 0.0 and dy == 0.0 and dz == 0.0:
+            return                                         # a zero increment holds
+        lim = self.limits
+        step_mm = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if step_mm > lim.max_step_mm:
+            self._stop(f'correction limit: step {step_mm:.4f} mm / 0.0000 deg in one cycle '
+                       f'(limits {lim.max_step_mm} mm / {lim.max_step_deg} deg)')
+            return
+        x, y, z = self.frame[0] + dx, self.frame[1] + dy, self.frame[2] + dz
+        sx, sy, sz = self.start_frame[:3]
+        offset_deg = rotation_angle_deg(self.rotation @ self.start_rotation.T) \
+            if self._rotation_bound_deg > lim.max_offset_deg else 0.0
+        if max(abs(x - sx), abs(y - sy), abs(z - sz)) > lim.max_offset_mm or \
+                offset_deg > lim.max_offset_deg:
+            self._stop(f'correction limit: offset {[round(x - sx, 3), round(y - sy, 3), round(z - sz, 3)]}'
+                       f' mm / {offset_deg:.3f} deg from the RSI start (limits '
+                       f'{lim.max_offset_mm} mm / {lim.max_offset_deg} deg)')
+            return
+        self.frame = (x, y, z) + self.frame[3:]            # A, B, C unchanged
+        self._moved(self.rotation, np.array((x, y, z)))
+
+    def _moved(self, rotation: np.ndarray, position_mm: np.ndarray) -> None:
+        self.rotation, self.position_mm = rotation, position_mm
+        self._head = None
         self._since_joints += 1
         if self._since_joints >= self.joints_every_n_cycles:
             self._since_joints = 0
-            joints = inverse_kinematics(self.model, new_r, new_p)
+            joints = inverse_kinematics(self.model, rotation, position_mm)
             self.out_of_reach = joints is None
             if joints is not None:
                 self.joints = joints
@@ -469,18 +546,15 @@ class RsiRobotLoop:
     def _drain_stale(self) -> None:
         """Drop replies that arrived after their cycle ended (they are late)."""
         sock = self._socket
-        sock.setblocking(False)
-        try:
-            while True:
-                data, _ = sock.recvfrom(65536)
-                if self.robot.offer_reply(data) == 'accepted':
-                    # Cannot be: the IPOC has moved on; offer_reply checks it.
-                    pass
-                self.wrong_ipoc += 1
-        except (BlockingIOError, OSError):
-            pass
-        finally:
-            sock.setblocking(True)
+        sock.settimeout(0.0)        # non-blocking (a timeout would wait before the read)
+        recvfrom = sock.recvfrom
+        while True:
+            try:
+                data, _ = recvfrom(65536)
+            except (BlockingIOError, OSError):
+                return
+            self.robot.offer_reply(data)       # never accepted: the IPOC has moved on
+            self.wrong_ipoc += 1
 
     def _run(self) -> None:
         robot = self.robot
