@@ -3,9 +3,14 @@
 Prints JSON: vision-only marker pose error (camera frame, and base frame through
 a hand-eye calibrated at the paper's noise level) for QR and ArUco over random
 placements within +/-10 deg at about 350 mm, the hand-eye residual, and the time
-per 5 MP image (2448x2048). Run:
+per 5 MP image (2448x2048); and the commissioning chain from checkerboard images:
+30 views rendered by the simulated eye-in-hand camera (true intrinsics and mount),
+camera calibration from them, then hand-eye calibration (every OpenCV method)
+from the same images, with exact TCP poses and with TCP poses carrying robot
+errors. Run:
 
     .venv/bin/python bench/bench_localization.py [--placements 50] [--seed 0]
+        [--board-views 30] [--robot-error-mm 0.5] [--robot-error-deg 0.05]
 """
 
 from __future__ import annotations
@@ -62,6 +67,76 @@ def hand_eye_at_paper_noise(rng, poses=30, noise_mm=0.6, noise_rad=0.002):
     return calibrate_hand_eye(tcp, target, 'tsai').camera_in_tcp, results
 
 
+def hand_eye_from_images(rng, views=30, robot_error_mm=0.5, robot_error_deg=0.05):
+    """Camera then hand-eye calibration from checkerboard images of the simulated cell.
+
+    The simulated camera (TRUE intrinsics of config/cell/sim_truth, the true mount)
+    renders a 9x6, 20 mm board from ``views`` TCP poses; the intrinsics are
+    calibrated from those images, then gHe from the same images with the TCP poses
+    as the controller reports them: exact, and with a robot error (per-axis normal,
+    ``robot_error_mm`` and ``robot_error_deg`` sigma) like an uncompensated arm's.
+    """
+    from scipy.spatial.transform import Rotation
+
+    from weld_localization.camera_calibration import calibrate_camera
+    from weld_localization.hand_eye import board_pose_from_image
+    from weld_sim.calibration import config_dir, load_cell
+    from weld_sim.calibration_target import CheckerboardTarget, TargetCamera, viewing_camera_poses
+
+    truth = load_cell(config_dir() / 'cell' / 'sim_truth')
+    target = CheckerboardTarget(columns=9, rows=6, square_mm=20.0)
+    camera = TargetCamera(target, truth.camera, seed=0)
+    cameras = viewing_camera_poses(target, views, rng, distance_mm=(300.0, 420.0),
+                                   max_tilt_deg=35.0, max_roll_deg=90.0, aim_spread_mm=60.0,
+                                   camera=truth.camera)
+    tcp = [c @ truth.hand_eye.inverse() for c in cameras]
+    images, render_s, detect_s = {}, [], []
+    for i, pose in enumerate(cameras):
+        started = time.perf_counter()
+        images[f'view_{i:02d}'] = camera.render(pose, rng)
+        render_s.append(time.perf_counter() - started)
+    calibration = calibrate_camera(images, target.board, target.square_mm)
+    k, tk = calibration.camera_matrix, truth.camera.camera_matrix
+    gripper, boards = [], []
+    for pose, image in zip(tcp, images.values()):
+        started = time.perf_counter()
+        view = board_pose_from_image(image, target.board, target.square_mm, calibration)
+        detect_s.append(time.perf_counter() - started)
+        if view is not None:
+            gripper.append(pose)
+            boards.append(view.target_in_camera)
+    told = []
+    for pose in gripper:
+        delta = Rotation.from_rotvec(np.radians(rng.normal(0, robot_error_deg, 3))).as_matrix()
+        told.append(Pose.from_matrix(homogeneous(pose.rotation @ delta,
+                                                 pose.position_mm + rng.normal(0, robot_error_mm, 3))))
+    report = {
+        'views': views, 'board': '9x6 x 20 mm', 'used': len(boards),
+        'camera_calibration': {
+            'rms_px': round(calibration.rms_px, 4), 'paper_rms_px': 0.2727,
+            'fx_fy_cx_cy_error_px': [round(float(v), 3) for v in
+                                     (k[0, 0] - tk[0, 0], k[1, 1] - tk[1, 1],
+                                      k[0, 2] - tk[0, 2], k[1, 2] - tk[1, 2])],
+            'distortion': [round(float(v), 5) for v in calibration.distortion],
+            'true_distortion': list(truth.camera.distortion)},
+        'render_s_per_5mp_image_median': round(float(np.median(render_s)), 3),
+        'board_pose_s_per_5mp_image': {'median': round(float(np.median(detect_s)), 3),
+                                       'max': round(float(np.max(detect_s)), 3)},
+        'robot_error_sigma': {'mm': robot_error_mm, 'deg': robot_error_deg},
+    }
+    for label, poses in (('exact_tcp', gripper), ('tcp_with_robot_error', told)):
+        report[label] = {}
+        for method in ('tsai', 'park', 'horaud', 'andreff', 'daniilidis'):
+            r = calibrate_hand_eye([p.to_matrix() for p in poses], boards, method)
+            report[label][method] = {
+                'residual_translation_mm': round(r.translation_error_mm, 4),
+                'residual_rotation_rad': round(r.rotation_error_rad, 5),
+                'gHe_error_mm': round(r.camera_in_tcp.translation_error_mm(truth.hand_eye), 3),
+                'gHe_error_deg': round(r.camera_in_tcp.rotation_error_deg(truth.hand_eye), 4),
+                'warnings': r.motion.warnings}
+    return report
+
+
 def stats(values):
     a = np.asarray(values, dtype=float)
     return {'mean': round(float(a.mean()), 4), 'max': round(float(a.max()), 4),
@@ -72,7 +147,18 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument('--placements', type=int, default=50)
     parser.add_argument('--seed', type=int, default=0)
+    parser.add_argument('--board-views', type=int, default=30,
+                        help='checkerboard views for the calibration chain (0: skip it)')
+    parser.add_argument('--robot-error-mm', type=float, default=0.5)
+    parser.add_argument('--robot-error-deg', type=float, default=0.05)
+    parser.add_argument('--only-images', action='store_true',
+                        help='run only the calibration chain from images')
     args = parser.parse_args()
+    if args.only_images:
+        print(json.dumps(hand_eye_from_images(np.random.default_rng(args.seed), args.board_views,
+                                              args.robot_error_mm, args.robot_error_deg),
+                         indent=2))
+        return
     rng = np.random.default_rng(args.seed)
     estimated_hand_eye, hand_eye = hand_eye_at_paper_noise(rng)
     renderer = PinholeRenderer(K, D, SIZE)
@@ -114,6 +200,10 @@ def main() -> None:
         'paper': {'vision_only_max_mm': 3.0, 'vision_only_max_deg': 5.78,
                   'hand_eye_residual_mm': 1.4181, 'hand_eye_residual_rad': 0.0049},
     }
+    if args.board_views:
+        report['calibration_from_images'] = hand_eye_from_images(
+            np.random.default_rng(args.seed + 1), args.board_views, args.robot_error_mm,
+            args.robot_error_deg)
     for kind, e in errors.items():
         report[kind] = {
             'detected': len(e['time_s']), 'missed': e['missed'], 'ambiguous': e['ambiguous'],

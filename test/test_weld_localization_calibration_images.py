@@ -10,7 +10,6 @@ bench runs the full 5 MP sensor.
 
 import argparse
 import json
-from dataclasses import replace
 
 import cv2
 import numpy as np
@@ -24,15 +23,12 @@ from weld_localization.camera_calibration import (CameraCalibration, find_board_
 from weld_localization.hand_eye import (board_pose_from_image, orient_board_corners,
                                         read_hand_eye)
 from weld_sim.calibration import CellCalibration, camera_from_dict
-from weld_sim.calibration_target import (CheckerboardTarget, TargetCamera, look_at,
-                                         viewing_camera_poses, write_hand_eye_dataset)
+from weld_sim.calibration_target import (CheckerboardTarget, TargetCamera, binned_camera,
+                                         look_at, viewing_camera_poses,
+                                         write_hand_eye_dataset)
 
 TRUTH = CellCalibration()
-BIN = 4
-CAMERA = replace(TRUTH.camera, width=TRUTH.camera.width // BIN,
-                 height=TRUTH.camera.height // BIN, fx=TRUTH.camera.fx / BIN,
-                 fy=TRUTH.camera.fy / BIN, cx=(TRUTH.camera.cx + 0.5) / BIN - 0.5,
-                 cy=(TRUTH.camera.cy + 0.5) / BIN - 0.5)
+CAMERA = binned_camera(TRUTH.camera, 4)
 TARGET = CheckerboardTarget(columns=9, rows=6, square_mm=20.0)
 METHODS = ('tsai', 'park', 'horaud', 'andreff', 'daniilidis')
 # gHe error against truth from noise-free robot poses and 12 images: OpenCV's Tsai

@@ -1,7 +1,5 @@
 """The simulated checkerboard target: corners where the true camera model puts them."""
 
-from dataclasses import replace
-
 import cv2
 import numpy as np
 import yaml
@@ -9,12 +7,11 @@ import yaml
 from weld_core.frames import Pose
 from weld_sim.calibration import CellCalibration
 from weld_sim.calibration_target import (BLACK, WHITE, CheckerboardTarget, TargetCamera,
-                                         look_at, viewing_camera_poses, write_hand_eye_dataset)
+                                         binned_camera, look_at, viewing_camera_poses,
+                                         write_hand_eye_dataset)
 
 TRUTH = CellCalibration()
-CAMERA = replace(TRUTH.camera, width=816, height=683, fx=TRUTH.camera.fx / 3,
-                 fy=TRUTH.camera.fy / 3, cx=(TRUTH.camera.cx + 0.5) / 3 - 0.5,
-                 cy=(TRUTH.camera.cy + 0.5) / 3 - 0.5)
+CAMERA = binned_camera(TRUTH.camera, 3)
 
 
 def test_texture_has_the_black_square_at_the_first_corner():
@@ -46,6 +43,18 @@ def test_rendered_corners_match_the_true_projection():
         assert np.linalg.norm(corners.reshape(-1, 2) - truth, axis=1).max() < 0.25
         # the whole board is inside the image
         assert truth.min() > 0 and truth[:, 0].max() < CAMERA.width - 1
+
+
+def test_binning_keeps_the_rays():
+    full = TRUTH.camera
+    half = binned_camera(full, 2)
+    assert (half.width, half.height) == (full.width // 2, full.height // 2)
+    # a sensor point seen at full-res pixel p is at (p + 0.5) / 2 - 0.5 binned: same ray
+    full_px = np.array([[100.0, 200.0], [2000.0, 1500.0]])
+    rays = cv2.undistortPoints(full_px.reshape(-1, 1, 2), full.camera_matrix, full.dist_coeffs)
+    binned_rays = cv2.undistortPoints(((full_px + 0.5) / 2 - 0.5).reshape(-1, 1, 2),
+                                      half.camera_matrix, half.dist_coeffs)
+    np.testing.assert_allclose(binned_rays, rays, atol=1e-9)
 
 
 def test_look_at_aims_the_optical_axis():

@@ -1,4 +1,4 @@
-"""``weld calibrate camera`` and ``weld calibrate hand-eye``."""
+"""``weld calibrate camera``, ``weld calibrate hand-eye`` and ``weld localize``."""
 
 from __future__ import annotations
 
@@ -87,7 +87,9 @@ def _hand_eye(args: argparse.Namespace) -> int:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    """Add ``calibrate`` with the ``camera`` and ``hand-eye`` subcommands."""
+    """Add ``calibrate`` (``camera``, ``hand-eye``) and ``localize``."""
+    from weld_localization import localize_cli
+    localize_cli.register(subparsers)
     parser = subparsers.add_parser('calibrate', help='camera and hand-eye calibration')
     sub = parser.add_subparsers(dest='calibrate_command', required=True)
 

@@ -423,3 +423,37 @@ def detect_aruco_markers(image: np.ndarray, dictionary: str = 'DICT_4X4_50',
             marker_type=marker_type, sequence_number=sequence, name=name,
             payload=f'id={marker_id}', corners_px=quad, raw_corners_px=quad, refined=True))
     return result
+
+
+MARKER_TYPES = ('qr', 'aruco', 'both')
+
+
+def detect_markers(image: np.ndarray, marker_type: str = 'qr',
+                   aruco_dictionary_name: str = 'DICT_4X4_50',
+                   qr_detector: str = 'auto') -> DetectionResult:
+    """Every joint marker of the chosen kind in an image (what the node and the CLI run).
+
+    Args:
+        image: Grey or BGR 8-bit image.
+        marker_type: ``'qr'``, ``'aruco'`` (ArUco or AprilTag, by the dictionary) or ``'both'``.
+        aruco_dictionary_name: OpenCV dictionary of the ArUco/AprilTag markers.
+        qr_detector: See :func:`detect_qr_codes`.
+
+    Returns:
+        The markers found and the reasons others were rejected.
+
+    Raises:
+        ValueError: Unknown marker type, dictionary or QR detector.
+    """
+    if marker_type not in MARKER_TYPES:
+        raise ValueError(f'marker type {marker_type!r} must be one of {", ".join(MARKER_TYPES)}')
+    result = DetectionResult()
+    if marker_type in ('qr', 'both'):
+        found = detect_qr_codes(image, detector=qr_detector)
+        result.markers.extend(found.markers)
+        result.rejected.extend(found.rejected)
+    if marker_type in ('aruco', 'both'):
+        found = detect_aruco_markers(image, aruco_dictionary_name)
+        result.markers.extend(found.markers)
+        result.rejected.extend(found.rejected)
+    return result

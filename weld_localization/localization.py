@@ -232,6 +232,32 @@ def localize_markers(markers: Iterable[MarkerDetection], camera_matrix: np.ndarr
     return joints
 
 
+def draw_joints(gray: np.ndarray, joints: Iterable[JointEstimate], camera_matrix: np.ndarray,
+                distortion: np.ndarray) -> np.ndarray:
+    """The debug image: each marker's outline, its {W} axes and its sequence number and name.
+
+    Args:
+        gray: The 8-bit grey image the joints were found in.
+        joints: The joints found.
+        camera_matrix: 3x3 K.
+        distortion: plumb_bob coefficients.
+
+    Returns:
+        BGR image (X of {W} red, Y green, Z blue, half a marker edge long).
+    """
+    drawn = cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR)
+    for joint in joints:
+        corners = np.round(joint.corners_px).reshape(-1, 1, 2).astype(np.int32)
+        cv2.polylines(drawn, [corners], True, (0, 255, 0), 2)
+        pose = joint.joint_in_camera.to_matrix()
+        cv2.drawFrameAxes(drawn, camera_matrix, distortion, cv2.Rodrigues(pose[:3, :3])[0],
+                          pose[:3, 3], joint.marker_size_mm * 0.5, 3)
+        u, v = joint.corners_px[0]
+        cv2.putText(drawn, f'{joint.sequence_number} {joint.name}', (int(u), int(v) - 10),
+                    cv2.FONT_HERSHEY_SIMPLEX, 1.0, (0, 0, 255), 2)
+    return drawn
+
+
 class PoseBuffer:
     """Recent stamped TCP poses; the pose at an image's stamp by interpolation.
 

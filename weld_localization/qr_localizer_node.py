@@ -40,9 +40,10 @@ from weld_core.node_runner import run_node
 from weld_core.qos import IMAGE_QOS, LATCHED_QOS, STATE_QOS
 from weld_localization.conversions import joints_to_array
 from weld_localization.errors import NoMarkerError
-from weld_localization.fiducials import detect_aruco_markers, detect_qr_codes, to_gray
+from weld_localization.fiducials import detect_markers, to_gray
 from weld_localization.hand_eye import read_hand_eye
-from weld_localization.localization import LocalizationSettings, PoseBuffer, localize_markers
+from weld_localization.localization import (LocalizationSettings, PoseBuffer, draw_joints,
+                                            localize_markers)
 
 _MARKER_TYPES = ('qr', 'aruco', 'both')
 _REPO_CONFIG = Path(__file__).resolve().parents[1] / 'config'
@@ -272,36 +273,19 @@ class QrLocalizerNode(Node):
     def _localize(self, image_msg: Image, camera: tuple[np.ndarray, np.ndarray]):
         k, d = camera
         gray = to_gray(image_to_array(image_msg))
-        marker_type = self.get_parameter('marker_type').value
-        markers, rejected = [], []
-        if marker_type in ('qr', 'both'):
-            found = detect_qr_codes(gray, detector=self.get_parameter('qr_detector').value)
-            markers += found.markers
-            rejected += found.rejected
-        if marker_type in ('aruco', 'both'):
-            found = detect_aruco_markers(gray, self.get_parameter('aruco_dictionary').value)
-            markers += found.markers
-            rejected += found.rejected
-        for reason in rejected:
+        found = detect_markers(gray, self.get_parameter('marker_type').value,
+                               self.get_parameter('aruco_dictionary').value,
+                               self.get_parameter('qr_detector').value)
+        for reason in found.rejected:
             self.get_logger().warn(f'marker ignored: {reason}')
-        if not markers:
+        if not found.markers:
             raise NoMarkerError('no joint marker in view' +
-                                (f' ({"; ".join(rejected)})' if rejected else ''))
+                                (f' ({"; ".join(found.rejected)})' if found.rejected else ''))
         with self._lock:
             tcp = self._poses.pose_at(stamp_to_seconds(image_msg.header.stamp),
                                       self.get_parameter('pose_tolerance_s').value)
-        joints = localize_markers(markers, k, d, tcp, self._hand_eye, self._settings())
-        drawn = cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR)
-        for joint in joints:
-            corners = joint.corners_px.reshape(-1, 1, 2).astype(np.int32)
-            cv2.polylines(drawn, [corners], True, (0, 255, 0), 2)
-            pose = joint.joint_in_camera.to_matrix()
-            cv2.drawFrameAxes(drawn, k, d, cv2.Rodrigues(pose[:3, :3])[0], pose[:3, 3],
-                              joint.marker_size_mm * 0.5, 3)
-            u, v = joint.corners_px[0]
-            cv2.putText(drawn, f'{joint.sequence_number} {joint.name}', (int(u), int(v) - 10),
-                        cv2.FONT_HERSHEY_SIMPLEX, 1.0, (0, 0, 255), 2)
-        return joints, drawn
+        joints = localize_markers(found.markers, k, d, tcp, self._hand_eye, self._settings())
+        return joints, draw_joints(gray, joints, k, d)
 
 
 def main(args: list[str] | None = None) -> None:

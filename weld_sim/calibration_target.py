@@ -17,7 +17,7 @@ opposite outer square is white, which fixes the board's orientation in an image.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import cv2
@@ -139,6 +139,23 @@ class TargetCamera(CameraRenderer):
     def project_corners(self, camera_in_base: Pose) -> np.ndarray:
         """Where the inner corners appear (true model), (N, 2) px, OpenCV's order."""
         return self.project_points(camera_in_base, self.target.corners_in_base_mm())
+
+
+def binned_camera(camera: CameraIntrinsics, factor: int) -> CameraIntrinsics:
+    """The same sensor read out with ``factor`` x ``factor`` binning (fewer, larger pixels).
+
+    Focal lengths scale by 1/factor; the principal point keeps its place on the sensor
+    (pixel centres: (c + 0.5) / factor - 0.5); the distortion, a function of the
+    normalised image coordinates, stays.
+
+    Args:
+        camera: Full-resolution intrinsics.
+        factor: Binning factor (1: unchanged).
+    """
+    f = int(factor)
+    return replace(camera, width=camera.width // f, height=camera.height // f,
+                   fx=camera.fx / f, fy=camera.fy / f, cx=(camera.cx + 0.5) / f - 0.5,
+                   cy=(camera.cy + 0.5) / f - 0.5)
 
 
 def look_at(camera_position_mm: np.ndarray, point_mm: np.ndarray, roll_deg: float) -> Pose:
