@@ -18,11 +18,12 @@ from weld_interfaces.action import MoveLinear, TouchSense
 from weld_interfaces.msg import JointLocationArray, WelderState
 from weld_interfaces.srv import Localize
 
-from weld_core.conversions import (array_to_image, intrinsics_to_camera_info, msg_to_pose,
-                                   pose_to_msg, pose_to_stamped, seconds_to_stamp)
+from weld_core.conversions import (array_to_image, image_to_array, intrinsics_to_camera_info,
+                                   msg_to_pose, pose_to_msg, pose_to_stamped, seconds_to_stamp)
 from weld_core.frames import Pose
 from weld_core.groove import VGroove
 from weld_core.qos import IMAGE_QOS, LATCHED_QOS, STATE_QOS
+from weld_localization.localization import marker_object_points
 from weld_localization.qr_localizer_node import QrLocalizerNode
 from weld_localization.synthetic import PinholeRenderer, look_at_marker, qr_texture
 from weld_localization.torch_pose import TorchPoseParameters, initial_torch_pose
@@ -97,9 +98,10 @@ def test_qr_localizer_returns_the_joints_in_sequence(ros_context, graph):
         Parameter('hand_eye_file', value=''), Parameter('hand_eye_kuka', value=[x, y, z, a, b, c]),
         Parameter('expected_normal_base', value=[0.0, 0.0, 0.0])]))
     client_node = add(Node('client', context=ros_context))
-    latched = []
+    latched, debug = [], []
     client_node.create_subscription(JointLocationArray, '/localization/joints',
                                     latched.append, LATCHED_QOS)
+    client_node.create_subscription(Image, '/localization/debug_image', debug.append, IMAGE_QOS)
     client = client_node.create_client(Localize, '/localization/localize')
     thread.start()
     assert client.wait_for_service(timeout_sec=10.0)
@@ -112,10 +114,38 @@ def test_qr_localizer_returns_the_joints_in_sequence(ros_context, graph):
         assert pose.rotation_error_deg(truth[joint.sequence_number]) < 1.0
         assert joint.header.frame_id == 'base' and joint.name == f'J{joint.sequence_number}'
         assert joint.reprojection_error_px < 1.0
+        # corners I1..I4 where the true marker projects (u1, v1, ..., u4, v4)
+        e_h_w = np.linalg.inv(base_to_camera()) @ truth[joint.sequence_number].to_matrix()
+        expected = renderer.project(marker_object_points(M), e_h_w)
+        np.testing.assert_allclose(np.reshape(joint.corners_px, (4, 2)), expected, atol=1.0)
     deadline = time.monotonic() + 10.0
-    while not latched and time.monotonic() < deadline:
+    while (not latched or not debug) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert latched and [j.sequence_number for j in latched[-1].joints] == [1, 2, 3]
+    # the debug image: the frame in colour with the detections drawn (green outlines)
+    assert debug and (debug[-1].encoding, debug[-1].width, debug[-1].height) == \
+        ('bgr8', 1280, 1024)
+    drawn = image_to_array(debug[-1])
+    u, v = np.round(np.reshape(response.joints[0].corners_px, (4, 2))[0]).astype(int)
+    patch = drawn[v - 2:v + 3, u - 2:u + 3].reshape(-1, 3)
+    assert any((p[1] > 200) and (p[0] < 80) and (p[2] < 80) for p in patch)
+
+
+def test_qr_localizer_refuses_two_markers_with_one_sequence_number(ros_context, graph):
+    add, thread = graph
+    renderer = PinholeRenderer(K, D, (1280, 1024))
+    add(FakeCamera(renderer.render([
+        (qr_texture(4, 'a', M), look_at_marker(340.0, offset_mm=(-90.0, 0.0))),
+        (qr_texture(4, 'b', M), look_at_marker(340.0, offset_mm=(90.0, 0.0)))]), ros_context))
+    add(QrLocalizerNode(context=ros_context, parameter_overrides=[
+        Parameter('expected_normal_base', value=[0.0, 0.0, 0.0])]))
+    client_node = add(Node('client', context=ros_context))
+    client = client_node.create_client(Localize, '/localization/localize')
+    thread.start()
+    assert client.wait_for_service(timeout_sec=10.0)
+    response = wait_for(client.call_async(Localize.Request(timeout=5.0)))
+    assert not response.success and not response.joints
+    assert 'sequence number 4' in response.message
 
 
 def test_qr_localizer_reports_no_marker(ros_context, graph):
