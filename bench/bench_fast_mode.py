@@ -37,6 +37,52 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+PING_PONG = '''
+import socket, sys, time
+a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); a.bind(("127.0.0.1", 0))
+if sys.argv[1] == "echo":
+    print(a.getsockname()[1], flush=True)
+    while True:
+        data, address = a.recvfrom(65536)
+        a.sendto(data, address)
+port, seconds = int(sys.argv[2]), float(sys.argv[3])
+payload = b"x" * 470
+n, end = 0, time.monotonic() + seconds
+while time.monotonic() < end:
+    a.sendto(payload, ("127.0.0.1", port)); a.recvfrom(65536); n += 1
+print(n / seconds, flush=True)
+'''
+
+
+def ping_pong_floor(seconds: float = 3.0) -> float:
+    """Round trips per second of two bare Python processes over UDP (the same load)."""
+    echo = subprocess.Popen([sys.executable, '-c', PING_PONG, 'echo'], stdout=subprocess.PIPE,
+                            text=True)
+    try:
+        port = int(echo.stdout.readline())
+        out = subprocess.run([sys.executable, '-c', PING_PONG, 'ping', str(port), str(seconds)],
+                             capture_output=True, text=True, check=True).stdout
+        return float(out)
+    finally:
+        echo.kill()
+        echo.wait()
+
+
+def cpu_s(pid: int) -> float:
+    """CPU time (user + system) of a process so far, s."""
+    with open(f'/proc/{pid}/stat') as f:
+        fields = f.read().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def children(pid: int) -> list[int]:
+    out = []
+    for task in os.listdir(f'/proc/{pid}/task'):
+        with open(f'/proc/{pid}/task/{task}/children') as f:
+            out += [int(v) for v in f.read().split()]
+    return out
+
+
 def node(module: str, *parameters: str) -> subprocess.Popen:
     args = [sys.executable, '-m', module, '--ros-args', '--log-level', 'warn']
     for p in parameters:
@@ -55,13 +101,13 @@ def main() -> None:
     parser.add_argument('--with-sensors', action='store_true')
     parser.add_argument('--bridge-sim-time', default='false', choices=('true', 'false'),
                         help='false (default): the bridge stamps from IPOC, no /clock subscription')
-    parser.add_argument('--clock-every', type=int, default=2)
-    parser.add_argument('--pose-every', type=int, default=2)
+    parser.add_argument('--clock-every', type=int, default=5, help='as config/graphs/sim.yaml')
+    parser.add_argument('--pose-every', type=int, default=5, help='as config/graphs/sim.yaml')
     parser.add_argument('--joints-every', type=int, default=1)
     args = parser.parse_args()
 
     import rclpy
-    from rclpy.action import ActionClient
+    from weld_core.action_client import ThreadSafeActionClient
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import String
 
@@ -70,6 +116,7 @@ def main() -> None:
     from weld_core.qos import LATCHED_QOS
     from weld_interfaces.action import MoveLinear
 
+    floor_hz = ping_pong_floor()
     port = free_port()
     processes = [
         node('weld_rsi_bridge.rsi_bridge_node', f'rsi_config:={CONFIG}', f'port:={port}',
@@ -102,7 +149,7 @@ def main() -> None:
     client.create_subscription(String, '/sim/rsi_status', on_status, LATCHED_QOS)
     executor = SingleThreadedExecutor()
     executor.add_node(client)
-    action = ActionClient(client, MoveLinear, '/rsi/move_linear')
+    action = ThreadSafeActionClient(client, MoveLinear, '/rsi/move_linear')
     try:
         deadline = time.monotonic() + 30
         while (clock['last'] is None or not action.server_is_ready()) and time.monotonic() < deadline:
@@ -116,10 +163,15 @@ def main() -> None:
             executor.spin_once(timeout_sec=0.05)
         handle = future.result()
         start = clock['last']
+        pids = {'sim_robot': processes[1].pid, 'rsi_bridge node': processes[0].pid}
+        for child in children(processes[0].pid):
+            pids['rsi_bridge loop process'] = child
+        cpu_start = {name: cpu_s(pid) for name, pid in pids.items()}
         result_future = handle.get_result_async()
         while not result_future.done():
             executor.spin_once(timeout_sec=0.05)
         end = clock['last']
+        cpu_end = {name: cpu_s(pid) for name, pid in pids.items()}
         result = result_future.result().result
         sim_s = end[0] - start[0]
         wall_s = end[1] - start[1]
@@ -134,7 +186,16 @@ def main() -> None:
                      'weave_mm': 3.0, 'success': result.success,
                      'final_error_mm': round(result.position_error * 1000.0, 6)},
             'sim_time_s': round(sim_s, 3), 'wall_time_s': round(wall_s, 3),
-            'real_time_factor': round(sim_s / wall_s, 2)}, indent=2))
+            'real_time_factor': round(sim_s / wall_s, 2),
+            # Load-independent: CPU each process spends per RSI cycle.
+            'cpu_us_per_cycle': {name: round((cpu_end[name] - cpu_start[name]) /
+                                             (sim_s / (args.cycle_ms / 1000.0)) * 1e6, 1)
+                                 for name in pids},
+            # Same run, same load: two bare Python processes ping-ponging 470-byte datagrams.
+            'bare_ping_pong_round_trips_per_s': round(floor_hz),
+            'bare_ping_pong_real_time_factor': round(floor_hz * args.cycle_ms / 1000.0, 1),
+            'ratio_to_bare_ping_pong': round(sim_s / wall_s / (floor_hz * args.cycle_ms / 1000.0), 3)},
+            indent=2))
     finally:
         client.destroy_node()
         rclpy.try_shutdown()

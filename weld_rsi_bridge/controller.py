@@ -162,7 +162,8 @@ class RsiController:
         self._commands: collections.deque = collections.deque()
         # Handles as they finish (for a process that reports them); old ones fall off.
         self.finished: collections.deque[MoveHandle] = collections.deque(maxlen=64)
-        self.snapshot = ControllerSnapshot()
+        self._snapshot_args: tuple | None = None
+        self._snapshot_cache = ControllerSnapshot()
         self.digital_outputs = 0
         self._reset_state()
 
@@ -384,7 +385,7 @@ class RsiController:
         self._prepared = None
         self._prepared_head = None
         self._last_measured = measured
-        self.snapshot = self._snapshot(ipoc, delay, measured)
+        self._set_snapshot(ipoc, delay, measured)
 
     def mark_gap(self) -> None:
         """Robot datagrams stopped for longer than the watchdog: re-synchronise on the next one."""
@@ -414,7 +415,7 @@ class RsiController:
         if datagram.ipoc == self._last_ipoc:
             # A repeated IPOC is not a new cycle: answer it, but do not advance.
             self._duplicates += 1
-            self.snapshot = self._snapshot(datagram.ipoc, delay, measured)
+            self._set_snapshot(datagram.ipoc, delay, measured)
             return self.hold_reply(datagram.ipoc)
         self._prepared = None
         self._prepared_head = None
@@ -451,7 +452,7 @@ class RsiController:
         reply = self.format.format(tuple(cycle[0]), datagram.ipoc)
         self._last_reply = reply
         self._last_measured = measured
-        self.snapshot = self._snapshot(datagram.ipoc, delay, measured)
+        self._set_snapshot(datagram.ipoc, delay, measured)
         return reply
 
     def _plan_cycle(self) -> tuple:
@@ -485,10 +486,13 @@ class RsiController:
                 want_r, want_p = self._cmd_r, self._cmd_p
                 nom_r, nom_p = self._nom_r, self._nom_p
                 advance = False
-        if self.mode == 'absolute':
-            correction = correction_between(self._start_r, self._start_p, want_r, want_p)
+        ref_r, ref_p = (self._start_r, self._start_p) if self.mode == 'absolute' else \
+            (self._cmd_r, self._cmd_p)
+        if want_r is ref_r:               # orientation held: only the translation to write
+            dx, dy, dz = (want_p - ref_p).tolist()
+            correction = (dx, dy, dz, 0.0, 0.0, 0.0)
         else:
-            correction = correction_between(self._cmd_r, self._cmd_p, want_r, want_p)
+            correction = correction_between(ref_r, ref_p, want_r, want_p)
         values = list(self._template)
         for index, value in zip(self._korr_index, correction):
             values[index] = value
@@ -563,18 +567,34 @@ class RsiController:
         else:
             self._finish(handle, True, '', measured)
 
-    def _snapshot(self, ipoc: int, delay: float | None,
-                  measured: tuple[float, ...]) -> ControllerSnapshot:
-        if self._corr_nonzero:
-            correction_mm = tuple(self._corr_p.tolist())
-            correction_rotvec_deg = tuple(np.degrees(Rotation.from_matrix(self._corr_r).as_rotvec()).tolist())
+    @property
+    def snapshot(self) -> ControllerSnapshot:
+        """State after the last cycle (immutable; built when read, at most once per cycle)."""
+        args = self._snapshot_args
+        if args is not None:
+            self._snapshot_cache = self._snapshot(*args)
+            if self._snapshot_args is args:     # not replaced meanwhile by the loop's thread
+                self._snapshot_args = None
+        return self._snapshot_cache
+
+    def _set_snapshot(self, ipoc: int, delay: float | None, measured: tuple[float, ...]) -> None:
+        # Only the arguments now: building the snapshot is left to whoever reads it.
+        self._snapshot_args = (ipoc, delay, measured, self._corr_nonzero, self._corr_p,
+                               self._corr_r, self._handle is not None or self._finishing is not None,
+                               self._stopped, self._fault, self._cycles, self._duplicates,
+                               self._resyncs, self._rejected)
+
+    @staticmethod
+    def _snapshot(ipoc, delay, measured, corr_nonzero, corr_p, corr_r, moving, stopped, fault,
+                  cycles, duplicates, resyncs, rejected) -> ControllerSnapshot:
+        if corr_nonzero:
+            correction_mm = tuple(corr_p.tolist())
+            correction_rotvec_deg = tuple(np.degrees(Rotation.from_matrix(corr_r).as_rotvec()).tolist())
         else:
             correction_mm = correction_rotvec_deg = (0.0, 0.0, 0.0)
         return ControllerSnapshot(
             ipoc=ipoc, robot_delay=int(delay) if delay is not None else 0,
-            measured_frame=measured, commanded_frame=None,
-            moving=self._handle is not None or self._finishing is not None,
-            stopped=self._stopped, correction_mm=correction_mm,
-            correction_rotvec_deg=correction_rotvec_deg,
-            fault=self._fault, cycles=self._cycles, duplicates=self._duplicates,
-            resyncs=self._resyncs, rejected_corrections=self._rejected)
+            measured_frame=measured, commanded_frame=None, moving=moving, stopped=stopped,
+            correction_mm=correction_mm, correction_rotvec_deg=correction_rotvec_deg,
+            fault=fault, cycles=cycles, duplicates=duplicates, resyncs=resyncs,
+            rejected_corrections=rejected)

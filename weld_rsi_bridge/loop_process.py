@@ -33,6 +33,7 @@ whole process group) is left to the node, which stops it through the link.
 from __future__ import annotations
 
 import collections
+import dataclasses
 import gc
 import itertools
 import pickle
@@ -53,6 +54,21 @@ from weld_rsi_bridge.safety import SafetyLimits, check_move
 from weld_rsi_bridge.trajectory import LinearMove, WeaveSpec
 
 _MAX_MESSAGE = 1 << 16
+# Snapshots and poses cross the link as plain tuples: a dataclass or a numpy array
+# costs ten times more to pickle.
+_SNAPSHOT_FIELDS = tuple(f.name for f in dataclasses.fields(ControllerSnapshot))
+
+
+def _pack_snapshot(snapshot: ControllerSnapshot) -> tuple:
+    return tuple(getattr(snapshot, name) for name in _SNAPSHOT_FIELDS)
+
+
+def _pack_nominal(nominal) -> tuple | None:
+    return None if nominal is None else (nominal[0].tolist(), nominal[1].tolist())
+
+
+def _unpack_nominal(packed) -> tuple[np.ndarray, np.ndarray] | None:
+    return None if packed is None else (np.array(packed[0]), np.array(packed[1]))
 _LINGER_S = 0.2
 
 
@@ -100,7 +116,8 @@ class _ChildLink:
                 except MoveRejected as exc:
                     self._send_important(('done', move_id, False, f'refused: {exc}', None,
                                           float('nan'), float('nan'), 0.0, 0.0,
-                                          controller.snapshot, controller._nominal))
+                                          _pack_snapshot(controller.snapshot),
+                                          _pack_nominal(controller._nominal)))
                     continue
                 handle.move_id = move_id
                 self.handles[move_id] = handle
@@ -139,9 +156,9 @@ class _ChildLink:
         handle = controller._handle or controller._finishing
         progress = None if handle is None or not hasattr(handle, 'move_id') else (
             handle.move_id, handle.progress, handle.remaining_mm, handle.current_frame)
-        nominal = controller._nominal
         return pickle.dumps(
-            ('state', controller.snapshot, nominal, progress,
+            ('state', _pack_snapshot(controller.snapshot), _pack_nominal(controller._nominal),
+             progress,
              (server.received, server.replied, server.fast_replies, server.malformed,
               server.foreign, server.gaps, server.connected, server.robot_address,
               self.dropped_states)), pickle.HIGHEST_PROTOCOL)
@@ -160,7 +177,8 @@ class _ChildLink:
             self._send_important(('done', move_id, handle.success, handle.message,
                                   handle.final_frame, handle.position_error_mm,
                                   handle.orientation_error_deg, handle.progress,
-                                  handle.remaining_mm, controller.snapshot, controller._nominal))
+                                  handle.remaining_mm, _pack_snapshot(controller.snapshot),
+                                  _pack_nominal(controller._nominal)))
         while server.events:
             self._send_important(('event', server.events.popleft()))
         self._count += 1
@@ -434,8 +452,8 @@ class RsiLoopProcess:
                 _, snapshot, nominal, progress, counters = message
                 (self.received, self.replied, self.fast_replies, self.malformed, self.foreign,
                  self.gaps, self.connected, self.robot_address, self.dropped_states) = counters
-                self._nominal = nominal
-                self.snapshot = snapshot
+                self._nominal = _unpack_nominal(nominal)
+                self.snapshot = ControllerSnapshot(*snapshot)
                 if progress is not None:
                     handle = self._handles.get(progress[0])
                     if handle is not None:
@@ -448,8 +466,8 @@ class RsiLoopProcess:
             elif kind == 'done':
                 (_, move_id, success, text, frame, position_error_mm, orientation_error_deg,
                  progress, remaining_mm, snapshot, nominal) = message
-                self._nominal = nominal
-                self.snapshot = snapshot
+                self._nominal = _unpack_nominal(nominal)
+                self.snapshot = ControllerSnapshot(*snapshot)
                 handle = self._handles.pop(move_id, None)
                 if handle is not None:
                     handle.success, handle.message, handle.final_frame = success, text, frame

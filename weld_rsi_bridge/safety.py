@@ -131,6 +131,8 @@ def step_violation(limits: SafetyLimits, from_rotation: np.ndarray, from_positio
     if translation > limits.max_step_translation_mm:
         return (f'step of {translation:.4f} mm in one cycle exceeds the limit '
                 f'{limits.max_step_translation_mm:.4f} mm')
+    if to_rotation is from_rotation:
+        return None                       # orientation held (the common cycle)
     # Geodesic angle as rotation_angle_deg(from.T @ to): trace(from.T @ to) = sum(from * to).
     cos_angle = (float(np.vdot(from_rotation, to_rotation)) - 1.0) * 0.5
     rotation = math.degrees(math.acos(max(-1.0, min(1.0, cos_angle))))

@@ -240,10 +240,13 @@ class LinearMove:
             np.minimum(1.0, s / self.path_length_mm)
         positions = self.start_position_mm + f[:, None] * (
             self.target_position_mm - self.start_position_mm)
-        rotations = np.array(self._rotations_at(f))
         at_end = f >= 1.0
         positions[at_end] = self.target_position_mm
-        rotations[at_end] = self.target_rotation
+        if self.angle_deg > 0:
+            rotations = np.array(self._rotations_at(f))
+            rotations[at_end] = self.target_rotation
+        else:
+            rotations = None     # constant: peek() hands out start_rotation itself
         if self._weave_axis is not None and self.peak_speed > 0:
             shape = weave_shape(self.weave.pattern, self.weave.frequency_hz * t)
             amplitude = 0.5 * self.weave.width_mm * (v / self.peak_speed) * shape
@@ -320,7 +323,8 @@ class LinearMove:
         f = 1.0 if self.path_length_mm <= _MIN_LENGTH_MM else min(1.0, s_mm / self.path_length_mm)
         if f >= 1.0:
             return self.target_rotation, self.target_position_mm
-        rotation = np.array(self._rotations_at(np.array([f]))[0])
+        rotation = np.array(self._rotations_at(np.array([f]))[0]) if self.angle_deg > 0 else \
+            self.start_rotation
         return rotation, self.start_position_mm + f * (self.target_position_mm - self.start_position_mm)
 
     def peek(self) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
@@ -329,7 +333,8 @@ class LinearMove:
             rotation, position = self.pose_at_distance(self.distance_mm)
             return rotation, position, None
         i = self._local(self._index)
-        return self._crot[i], self._cpos[i], None if self._coff is None else self._coff[i]
+        rotation = self.start_rotation if self._crot is None else self._crot[i]
+        return rotation, self._cpos[i], None if self._coff is None else self._coff[i]
 
     def advance(self) -> None:
         """Move on one cycle (after :meth:`peek`)."""

@@ -216,7 +216,7 @@ class RsiServer:
                         self.received += 1
                         self.replied += 1
                         self.fast_replies += 1
-                        controller.commit(int(ipoc), tuple(float(m.group(g)) for g in rist_groups),
+                        controller.commit(int(ipoc), tuple(map(float, m.group(*rist_groups))),
                                           float(m.group(delay_group)) if delay_group else None)
                         self._after_reply(now)
                         continue
