@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -231,6 +232,11 @@ def _obs(publishers=1, messages=0, ros=None, wall=None):
     (dr.TopicExpectation('/t', dr.LATCHED), _obs(1, 1), dr.OK, 'latched message received'),
     (dr.TopicExpectation('/t', dr.ON_DEMAND), _obs(1, 0), dr.OK, 'on demand'),
     (dr.TopicExpectation('/t', dr.RATE, 10.0), _obs(1, 1), dr.FAIL, 'slow: 1 message'),
+    (dr.TopicExpectation('/t', dr.RATE, 10.0), _obs(1, 3, 1.0, 1.0), dr.FAIL, 'slow: 1 Hz'),
+    (dr.TopicExpectation('/t', dr.RATE, 50.0), _obs(1, 600, None, 200.0), dr.FAIL,
+     'graph time not advancing: 600 message(s)'),
+    (dr.TopicExpectation('/t', dr.RATE, 50.0), _obs(1, 600, math.inf, 200.0), dr.FAIL,
+     'graph time not advancing: 600 message(s)'),
 ])
 def test_topic_verdicts(expectation, observation, status, text):
     check = dr.check_topic(expectation, observation)

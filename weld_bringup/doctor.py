@@ -211,7 +211,7 @@ def _rate_param(name: str, clock: str = ROS_CLOCK, on_demand_if: str | None = No
 def _per_cycles(name: str, clock: str = ROS_CLOCK, only_if: str | None = None):
     def rule(p: Mapping[str, Any]):
         if only_if is not None and not p.get(only_if):
-            return ON_DEMAND, None, clock, f'{only_if} = {p.get(only_if)}'
+            return None, None, clock, f'{only_if} = {p.get(only_if)}'   # not published
         every = int(p.get(name) or 1)
         cycle = _rsi_cycle_ms(p)
         return RATE, 1000.0 / (cycle * every), clock, f'{cycle:g} ms cycle / {name} = {every}'
@@ -324,6 +324,8 @@ def expected_topics(graph: GraphSpec, parameters: Mapping[str, Mapping[str, Any]
         values = parameters.get(spec.name, {})
         for topic, _names, rule in PUBLISHED_TOPICS.get(spec.executable, ()):
             kind, rate, clock, why = rule(values)
+            if kind is None:
+                continue
             name = remap.get(topic, topic)
             derived[name] = TopicExpectation(name, kind, rate, clock, spec.fqn,
                                              f'{spec.name}: {why}' if why else spec.name)
@@ -402,9 +404,9 @@ class TopicObservation:
         topic: Topic name.
         publishers: Publishers in the graph.
         messages: Messages received.
-        rate_ros_hz: Average rate in graph time (None with fewer than two
-            messages or no graph time).
-        rate_wall_hz: Average rate in wall-clock time (None with fewer than two).
+        rate_ros_hz: Messages per second of graph time over the window (None:
+            graph time did not advance).
+        rate_wall_hz: Messages per wall-clock second over the window.
         window_s: Wall-clock length of the measurement, s.
         sim_time: The graph runs on sim time (/clock).
     """
@@ -447,11 +449,14 @@ def check_topic(expectation: TopicExpectation, observation: TopicObservation,
                      f'silent: no message in {o.window_s:.1f} s ({e.rate_hz:g} Hz expected)',
                      f'{publisher}; ' + _silent_hint(e))
     rate = o.rate_wall_hz if e.clock == WALL_CLOCK else o.rate_ros_hz
+    if rate is not None and not math.isfinite(rate):
+        rate = None
     unit = 'Hz sim time' if e.clock == ROS_CLOCK and o.sim_time else 'Hz'
     if rate is None:
         if e.clock == ROS_CLOCK and o.rate_wall_hz is not None:
             return Check('topic', e.topic, FAIL,
-                         f'no graph time: {o.messages} message(s) but /clock silent',
+                         f'graph time not advancing: {o.messages} message(s) while /clock '
+                         'stood still',
                          'with use_sim_time the graph needs /clock (sim_robot in fast mode)')
         return Check('topic', e.topic, FAIL,
                      f'slow: {o.messages} message in {o.window_s:.1f} s ({e.rate_hz:g} Hz '
@@ -822,14 +827,15 @@ def check_rsi_link(samples: Sequence[RsiSample], window_s: float, cycle_ms: floa
         return Check('rsi', 'RSI link', FAIL, f'no RobotState on /rsi/state in {window_s:.1f} s',
                      'is rsi_bridge running? (weld node list)')
     first, last = samples[0], samples[-1]
+    if not last.connected:
+        fault = f'; fault: {last.fault}' if last.fault else ''
+        return Check('rsi', 'RSI link', FAIL, f'robot not connected (no <Rob> packets; last '
+                     f'IPOC {last.ipoc}){fault}',
+                     f'is the KRL program in RSI_ON / RSI_MOVECORR, and does the controller '
+                     f'send to this PC on {where}? (IP_NUMBER, firewall)')
     if last.fault:
         return Check('rsi', 'RSI link', FAIL, f'fault: {last.fault}',
                      'clear it with /rsi/reset once the cause is fixed')
-    if not last.connected:
-        return Check('rsi', 'RSI link', FAIL, f'robot not connected (no <Rob> packets; last '
-                     f'IPOC {last.ipoc})',
-                     f'is the KRL program in RSI_ON / RSI_MOVECORR, and does the controller '
-                     f'send to this PC on {where}? (IP_NUMBER, firewall)')
     if not last.rsi_active:
         return Check('rsi', 'RSI link', FAIL, 'RSI stopped (the bridge sent Stop)',
                      'call /rsi/reset, then restart RSI in the KRL program')

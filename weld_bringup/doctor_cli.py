@@ -46,16 +46,6 @@ class LiveFacts:
     window_s: float = 0.0
 
 
-class _Arrivals:
-    """Arrival times of one topic in wall-clock and graph time."""
-
-    def __init__(self) -> None:
-        from weld_bringup.introspection import RateMeter
-        self.count = 0
-        self.wall = RateMeter()
-        self.ros = RateMeter()
-
-
 def _node_names(node) -> set[str]:
     return {f'{ns.rstrip("/")}/{name}' for name, ns in node.get_node_names_and_namespaces()}
 
@@ -145,7 +135,7 @@ def gather_live(graph: GraphSpec, duration_s: float = 3.0, discovery_s: float = 
         merged = _merged_parameters(graph, facts.parameters)
         expectations = dr.expected_topics(graph, merged, table)
         bridge_state = _bridge_state_topic(graph)
-        arrivals: dict[str, _Arrivals] = {}
+        counts: dict[str, int] = {}
         types = dict(node.get_topic_names_and_types())
         topics = {e.topic for e in expectations}
         if bridge_state:
@@ -157,48 +147,39 @@ def gather_live(graph: GraphSpec, duration_s: float = 3.0, discovery_s: float = 
                 message_type = import_message_type(types[topic][0])
             except Exception:  # noqa: BLE001 - a type not installed here: judged silent
                 continue
-            record = arrivals.setdefault(topic, _Arrivals())
+            counts[topic] = 0
 
-            def on_message(message, record=record, topic=topic) -> None:
-                record.count += 1
-                record.wall.add(time.monotonic())
-                now_ns = _graph_time_ns(message) or node.get_clock().now().nanoseconds
-                if now_ns > 0:
-                    record.ros.add(now_ns * 1e-9)
-                if topic == bridge_state:
-                    facts.rsi_samples.append(_rsi_sample(message))
+            def on_message(message, topic=topic) -> None:
+                if measuring[0]:
+                    counts[topic] += 1
+                    if topic == bridge_state:
+                        facts.rsi_samples.append(_rsi_sample(message))
             node.create_subscription(message_type, topic, on_message,
                                      matching_qos(node, topic, depth=1000))
-        start = time.monotonic()
+        # A moment for the subscriptions to match (and latched messages to
+        # arrive, which count); then the window, timed on both clocks.
+        measuring = [True]
+        executor.spin_once(timeout_sec=0.5)
+        latched = dict(counts)
+        for topic in counts:
+            counts[topic] = 0
+        start_wall, start_ros = time.monotonic(), node.get_clock().now().nanoseconds
         _spin_until(executor, lambda: False, duration_s)
-        facts.window_s = time.monotonic() - start
+        measuring[0] = False
+        facts.window_s = time.monotonic() - start_wall
+        ros_span_s = (node.get_clock().now().nanoseconds - start_ros) * 1e-9 \
+            if start_ros > 0 else 0.0
         for topic in topics:
-            record = arrivals.get(topic)
-            wall = record.wall.statistics() if record else None
-            ros = record.ros.statistics() if record else None
+            count = counts.get(topic, 0)
             facts.observations[topic] = dr.TopicObservation(
-                topic, node.count_publishers(topic), record.count if record else 0,
-                ros.rate_hz if ros else None, wall.rate_hz if wall else None, facts.window_s,
-                use_sim_time)
+                topic, node.count_publishers(topic), count + latched.get(topic, 0),
+                count / ros_span_s if ros_span_s > 0 else None,
+                count / facts.window_s, facts.window_s, use_sim_time)
         return facts, expectations
     finally:
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
-
-
-def _graph_time_ns(message) -> int:
-    """The publisher's own graph time of a message: its header stamp or /clock value (0: none).
-
-    Measuring stamped topics by their stamps makes graph-time rates exact in
-    fast mode, where /clock arrives in 20 ms steps.
-    """
-    stamp = getattr(getattr(message, 'header', None), 'stamp', None)
-    if stamp is None:
-        stamp = getattr(message, 'clock', None)
-    if stamp is None or not hasattr(stamp, 'nanosec'):
-        return 0
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
 def _bridge_state_topic(graph: GraphSpec) -> str | None:
