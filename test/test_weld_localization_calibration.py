@@ -1,6 +1,5 @@
 """Camera calibration, camera_info YAML, hand-eye calibration and the calibrate CLI."""
 
-import argparse
 import json
 
 import cv2
@@ -158,10 +157,7 @@ def write_poses_yaml(path, tcp, target):
 
 
 def run_cli(argv):
-    parser = argparse.ArgumentParser()
-    cli.register(parser.add_subparsers(dest='command'))
-    args = parser.parse_args(argv)
-    return args.func(args)
+    return cli.main(argv)
 
 
 def test_cli_hand_eye_from_a_pose_file(tmp_path, capsys):

@@ -8,7 +8,6 @@ paper's Blackfly in a 4x4-binned mode (612x512) to keep the tests quick; the
 bench runs the full 5 MP sensor.
 """
 
-import argparse
 import json
 
 import cv2
@@ -38,10 +37,7 @@ TOLERANCE_DEG = {'tsai': 1.0, 'park': 0.1, 'horaud': 0.1, 'andreff': 0.1, 'danii
 
 
 def run_cli(argv, capsys):
-    parser = argparse.ArgumentParser()
-    cli.register(parser.add_subparsers(dest='command'))
-    args = parser.parse_args(argv)
-    code = args.func(args)
+    code = cli.main(argv)
     out, err = capsys.readouterr()
     return code, out, err
 

@@ -8,7 +8,6 @@ by rclpy) with the pose interpolated from /rsi/tcp_pose at the frame's stamp.
 The camera runs 2x2-binned (1224x1024) to keep the test quick.
 """
 
-import argparse
 import json
 
 import cv2
@@ -37,10 +36,7 @@ NOMINAL_CAMERA = binned_camera(NOMINAL.camera, 2)
 
 
 def run_cli(argv, capsys):
-    parser = argparse.ArgumentParser()
-    cli.register(parser.add_subparsers(dest='command'))
-    args = parser.parse_args(argv)
-    code = args.func(args)
+    code = cli.main(argv)
     out, err = capsys.readouterr()
     return code, out, err
 

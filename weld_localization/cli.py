@@ -116,3 +116,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     hand_eye.add_argument('--out', help='hand-eye YAML to write')
     hand_eye.add_argument('--json', action='store_true', help='print the result as JSON')
     hand_eye.set_defaults(func=_hand_eye)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run ``calibrate ...`` or ``localize ...`` without the rest of ``weld`` (tests, scripts).
+
+    Args:
+        argv: The arguments after ``weld``, e.g. ``['calibrate', 'camera', ...]``.
+
+    Returns:
+        The subcommand's exit code (0 success, 2 user error).
+    """
+    parser = argparse.ArgumentParser(prog='weld')
+    register(parser.add_subparsers(dest='command', required=True))
+    args = parser.parse_args(argv)
+    return args.func(args)
