@@ -3,8 +3,12 @@
 sim_robot (fast_mode, no real-time cap) and rsi_bridge run as their own
 processes, as in a job; this process sends a long weaving move over the
 ``/rsi/move_linear`` action and watches ``/clock``. The ratio is sim time /
-wall time over the move, from sim_robot's /sim/rsi_status (sim time and the
-wall time it arrives, 5 Hz), so that the bench itself adds no /clock load. With ``--with-sensors`` the other simulated nodes
+wall time over the move: sim time = the move's planned cycles (the bridge steps
+one per cycle), wall time = goal accepted to result; sim_robot's 5 Hz
+/sim/rsi_status gives a coarse cross-check (the bench adds no /clock load).
+Beside it, in the same run: the CPU each process spends per cycle (from /proc,
+independent of the machine's load) and a bare Python UDP ping-pong between two
+processes, the floor of any two-process RSI exchange here. With ``--with-sensors`` the other simulated nodes
 (sim_profiler, sim_camera, sim_welder), when their modules exist, run too.
 Prints JSON.
 
@@ -141,7 +145,13 @@ def main() -> None:
 
     def on_status(msg):
         # sim_robot's own status (5 Hz): watching /clock here would load the machine.
-        t = (json.loads(msg.data)['sim_time_s'], time.monotonic())
+        status = json.loads(msg.data)
+        t = (status['sim_time_s'], time.monotonic())
+        previous = clock.get('status')
+        if previous is not None and status['cycles'] > previous['cycles'] + 10 and \
+                status['delay'] == previous['delay']:
+            clock['connected'] = True         # cycles answered: the bridge is in step
+        clock['status'] = status
         if clock['first'] is None:
             clock['first'] = t
         clock['last'] = t
@@ -152,16 +162,28 @@ def main() -> None:
     action = ThreadSafeActionClient(client, MoveLinear, '/rsi/move_linear')
     try:
         deadline = time.monotonic() + 30
-        while (clock['last'] is None or not action.server_is_ready()) and time.monotonic() < deadline:
+        while (not clock.get('connected') or not action.server_is_ready()) and \
+                time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.1)
+        for _ in range(5):                 # the bridge has its first state (its start pose)
             executor.spin_once(timeout_sec=0.1)
         target = Pose.from_kuka(350.0, 200.0 + args.length_mm, 150.0, 0.0, 90.0, 0.0)
         goal = MoveLinear.Goal(target=pose_to_stamped(target, 'base', client.get_clock().now().to_msg()),
                                speed=args.speed_mm_s / 1000.0, acceleration=0.5,
                                weave_width=0.003, weave_frequency=1.5, weave_pattern='sine')
+        # The move's sim duration is its planned cycles (the bridge steps one per cycle).
+        from weld_core.frames import kuka_abc_to_matrix
+        from weld_rsi_bridge.trajectory import LinearMove, WeaveSpec
+        rotation = kuka_abc_to_matrix(0.0, 90.0, 0.0)
+        planned = LinearMove(rotation, [350.0, 200.0, 150.0], rotation,
+                             [350.0, 200.0 + args.length_mm, 150.0], args.speed_mm_s, 500.0,
+                             args.cycle_ms / 1000.0, 60.0, WeaveSpec(3.0, 1.5, 'sine'))
+        planned_sim_s = planned._n * args.cycle_ms / 1000.0
         future = action.send_goal_async(goal)
         while not future.done():
-            executor.spin_once(timeout_sec=0.05)
+            executor.spin_once(timeout_sec=0.005)
         handle = future.result()
+        wall_start = time.monotonic()
         start = clock['last']
         pids = {'sim_robot': processes[1].pid, 'rsi_bridge node': processes[0].pid}
         for child in children(processes[0].pid):
@@ -169,12 +191,12 @@ def main() -> None:
         cpu_start = {name: cpu_s(pid) for name, pid in pids.items()}
         result_future = handle.get_result_async()
         while not result_future.done():
-            executor.spin_once(timeout_sec=0.05)
+            executor.spin_once(timeout_sec=0.005)
+        wall_end = time.monotonic()
         end = clock['last']
         cpu_end = {name: cpu_s(pid) for name, pid in pids.items()}
         result = result_future.result().result
-        sim_s = end[0] - start[0]
-        wall_s = end[1] - start[1]
+        sim_s, wall_s = planned_sim_s, wall_end - wall_start
         print(json.dumps({
             'bench': 'fast_mode', 'date': time.strftime('%Y-%m-%d %H:%M:%S'),
             'machine': f'{platform.node()} {os.cpu_count()} cpu {platform.machine()}',
@@ -184,9 +206,13 @@ def main() -> None:
             'nodes': ['sim_robot', 'rsi_bridge'] + sensors,
             'move': {'length_mm': args.length_mm, 'speed_mm_s': args.speed_mm_s,
                      'weave_mm': 3.0, 'success': result.success,
-                     'final_error_mm': round(result.position_error * 1000.0, 6)},
+                     "final_error_mm": round(result.position_error * 1000.0, 6),
+                     "final_y_mm": round(result.final_pose.pose.position.y * 1000.0, 3),
+                     "message": result.message},
             'sim_time_s': round(sim_s, 3), 'wall_time_s': round(wall_s, 3),
             'real_time_factor': round(sim_s / wall_s, 2),
+            # Cross-check from sim_robot's 5 Hz status (sim time and its arrival, coarse).
+            'status_real_time_factor': round((end[0] - start[0]) / max(1e-9, end[1] - start[1]), 2),
             # Load-independent: CPU each process spends per RSI cycle.
             'cpu_us_per_cycle': {name: round((cpu_end[name] - cpu_start[name]) /
                                              (sim_s / (args.cycle_ms / 1000.0)) * 1e6, 1)
