@@ -107,7 +107,7 @@ def main() -> None:
                         help='false (default): the bridge stamps from IPOC, no /clock subscription')
     parser.add_argument('--clock-every', type=int, default=5, help='as config/graphs/sim.yaml')
     parser.add_argument('--pose-every', type=int, default=5, help='as config/graphs/sim.yaml')
-    parser.add_argument('--joints-every', type=int, default=1)
+    parser.add_argument('--joints-every', type=int, default=5, help='as config/graphs/sim.yaml')
     args = parser.parse_args()
 
     import rclpy

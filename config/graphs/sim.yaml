@@ -28,6 +28,7 @@ nodes:
       max_real_time_factor: 6.0   # the profiler pipeline keeps up to about 6-10x
       clock_every_n_cycles: 5     # /clock every 20 ms of sim time
       pose_every_n_cycles: 5      # /sim/tcp_pose_true every 20 ms
+      joints_every_n_cycles: 5    # AIPos (IK) every 20 ms: nothing here reads it, RIst is exact
     required: true
   - name: sim_camera
     executable: sim_camera
