@@ -265,15 +265,20 @@ def test_rsi_link_verdicts():
 
 # --- the RSI probe against the bridge's own UDP loop ------------------------------------
 
-def test_probe_gets_well_formed_answers_from_a_real_rsi_server():
+def _rsi_server():
     from weld_rsi_bridge.controller import RsiController
     from weld_rsi_bridge.protocol import load_rsi_config
     from weld_rsi_bridge.udp_server import RsiServer
 
     config = load_rsi_config(SIM_RSI)
-    controller = RsiController(config, 'relative', 0.004)
-    server = RsiServer(config, controller, bind_ip='127.0.0.1', port=0, ros_timeout_s=0.0)
+    server = RsiServer(config, RsiController(config, 'relative', 0.004), bind_ip='127.0.0.1',
+                       port=0, ros_timeout_s=0.0)
     server.start()
+    return server
+
+
+def test_probe_gets_well_formed_answers_from_a_real_rsi_server():
+    server = _rsi_server()
     port = server.port
     try:
         check = dr.probe_rsi('127.0.0.1', port, SIM_RSI, count=5, timeout_s=2.0)
@@ -306,3 +311,20 @@ def test_cli_exit_codes_offline(tmp_path, capsys):
     assert code == 1
     assert 'metres instead of mm' in out and 'port mismatch' in out
     assert '2 problem(s): not ready for a job' in out
+
+
+def test_cli_probe_when_no_bridge_is_in_the_ros_graph(capsys):
+    assert weld_main(['doctor', 'cell', '--offline', '--probe-rsi']) == 2
+    assert 'drop --offline' in capsys.readouterr().err
+    server = _rsi_server()       # an RSI server outside ROS: the graph shows no bridge
+    port = server.port
+    try:
+        code = weld_main(['doctor', 'cell', '--probe-rsi', '--rsi-port', str(port),
+                          '--discovery', '1', '--duration', '0.5', '--json'])
+    finally:
+        server.shutdown()
+    checks = {c['name']: c for c in json.loads(capsys.readouterr().out)['checks']}
+    assert code == 1                                     # none of the cell's nodes runs
+    assert checks['/rsi_bridge']['status'] == 'fail'
+    probe = checks[f'RSI probe 127.0.0.1:{port}']
+    assert probe['status'] == 'ok' and '5/5' in probe['detail'], probe

@@ -73,7 +73,8 @@ def test_doctor_passes_on_a_live_graph_and_names_a_missing_node(tmp_path, capsys
             for name in ('/sim_robot', '/rsi_bridge', '/talker', '/clock', '/sim/tcp_pose_true',
                          '/rsi/tcp_pose', '/rsi/state', '/chatter'):
                 assert checks[name]['status'] == 'ok', checks[name]
-            assert checks['RSI link']['status'] in ('ok', 'warn'), checks['RSI link']  # a late reply
+            # a late reply now and then is a warning
+            assert checks['RSI link']['status'] in ('ok', 'warn'), checks['RSI link']
             assert '(50 expected)' in checks['/rsi/tcp_pose']['detail']
             assert '(20 expected)' in checks['/rsi/state']['detail']    # the bridge's own value
             assert checks['RSI link']['detail'].startswith('connected')

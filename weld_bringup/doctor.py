@@ -34,7 +34,7 @@ import math
 import socket
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -107,13 +107,8 @@ class Report:
                 'checks': [asdict(c) for c in self.checks]}
 
 
-def format_table(report: Report, width: int = 100) -> str:
-    """The report as a fixed-width table, problems first within each category.
-
-    Args:
-        report: The report.
-        width: Wrap the detail and hint column at about this many characters.
-    """
+def format_table(report: Report) -> str:
+    """The report as a fixed-width table: status, category, name, detail; hints under problems."""
     rows = [('STATUS', 'CHECK', 'NAME', 'DETAIL')]
     for check in report.checks:
         rows.append((check.status.upper(), check.category, check.name, check.detail))
@@ -158,7 +153,8 @@ def check_nodes(graph: GraphSpec, running: Iterable[str]) -> list[Check]:
             role = 'required' if spec.required else 'optional'
             checks.append(Check(
                 'node', spec.fqn, FAIL, f'not running ({role} node, executable {spec.executable})',
-                f'start the graph (weld up {graph.name}) or this node (weld run {spec.executable}); '
+                f'start the graph (weld up {graph.name}) or this node '
+                f'(weld run {spec.executable}); '
                 f'its log is <log_dir>/{spec.name}.log'))
     return checks
 
@@ -194,7 +190,8 @@ def _rsi_cycle_ms(params: Mapping[str, Any]) -> float:
 
 
 # Each rule: (topic, parameters it needs, function(params) -> (kind, rate_hz, clock, why)).
-_Rule = tuple[str, tuple[str, ...], Callable[[Mapping[str, Any]], tuple[str, float | None, str, str]]]
+_Rule = tuple[str, tuple[str, ...],
+              Callable[[Mapping[str, Any]], tuple[str | None, float | None, str, str]]]
 
 
 def _rate_param(name: str, clock: str = ROS_CLOCK, on_demand_if: str | None = None,
@@ -729,9 +726,9 @@ def check_transform(path: str | Path, kind: str,
         summary = (f'{parent or "?"} -> {child or "?"}: X {x:.1f} Y {y:.1f} Z {z:.1f} mm '
                    f'({np.linalg.norm(translation):.0f} mm from the TCP), '
                    f'A {a:.1f} B {b:.1f} C {c:.1f} deg, proper rotation')
+    how = 'weld calibrate hand-eye' if kind == 'hand_eye' else 'the laser mount'
     return _calibration_check(str(path), problems, warnings, summary,
-                              f'recalibrate ({"weld calibrate hand-eye" if kind == "hand_eye" else "the laser mount"}) '
-                              'or restore the file from the cell\'s records')
+                              f'recalibrate ({how}) or restore the file from the cell\'s records')
 
 
 # --- RSI configuration and link ----------------------------------------------------
@@ -982,8 +979,8 @@ def calibration_files(graph: GraphSpec, parameters: Mapping[str, Mapping[str, An
     return list(files.values())
 
 
-def check_calibration_files(files: Sequence[CalibrationFile], parameters: Mapping[str, Mapping[str, Any]],
-                            graph: GraphSpec,
+def check_calibration_files(files: Sequence[CalibrationFile],
+                            parameters: Mapping[str, Mapping[str, Any]], graph: GraphSpec,
                             limits: CalibrationLimits = CalibrationLimits(),
                             controller_config: str | Path | None = None) -> list[Check]:
     """Check every calibration file of the graph.

@@ -295,6 +295,9 @@ def cmd_doctor(args: argparse.Namespace) -> int:
             overrides[f'{node}.{name}' if node else name] = value
         graph = apply_overrides(load_graph(path, executables=set(package_nodes())), overrides,
                                 args.skip or ())
+        if args.probe_rsi and args.offline:
+            raise dr.DoctorError('--probe-rsi looks at the ROS graph first (it must not probe a '
+                                 'running bridge): drop --offline')
         if args.rates:
             dr.load_rates_table(args.rates)      # bad usage before any waiting
         report = run_doctor(graph, args)
