@@ -18,13 +18,18 @@ INTERFACE_SOURCES := $(sort $(wildcard weld_interfaces/msg/*.msg weld_interfaces
                      tools/build_interfaces.sh
 PACKAGE_SOURCES   := setup.py setup.cfg package.xml pyproject.toml resource/weld_automation
 
-.PHONY: demo test setup interfaces colcon requirements clean
+.PHONY: demo test setup interfaces colcon requirements clean bags
 
 demo: setup
 	$(VENV)/bin/weld demo
 
 test: setup
 	$(PY) -m pytest $(PYTEST_ARGS)
+
+# Re-record the regression bags of bags/ and their expected outputs (minutes:
+# one of them is the whole short job). `weld regress check` replays them.
+bags: setup
+	$(VENV)/bin/weld regress record
 
 setup: $(STAMPS)/requirements $(STAMPS)/interfaces $(STAMPS)/package
 

@@ -60,6 +60,9 @@ MCAP_MAGIC = b'\x89MCAP0\r\n'
 #: ``custom_data`` key holding the writer's state: ``recording`` or ``closed``.
 STATE_KEY = 'weld.state'
 LIBRARY = 'weld_automation bag'
+#: MCAP chunk compressions the writer offers (name -> mcap's CompressionType).
+CHUNK_COMPRESSION = {'none': CompressionType.NONE, 'zstd': CompressionType.ZSTD,
+                     'lz4': CompressionType.LZ4}
 
 # QoS "infinite" durations as rclpy/rmw print them (RMW_DURATION_INFINITE).
 _INFINITE = QosTime(sec=9223372036, nsec=854775807)
@@ -331,7 +334,8 @@ class BagWriter:
     def __init__(self, path: Path | str, *, split_s: float = 10.0,
                  split_bytes: int = 256 * 2**20, flush_s: float = 1.0,
                  chunk_bytes: int = 2**20, custom_data: dict[str, str] | None = None,
-                 definitions: MessageDefinitions | None = None) -> None:
+                 definitions: MessageDefinitions | None = None,
+                 compression: str = 'none') -> None:
         """Prepare a bag at ``path`` (a folder that must not exist yet).
 
         Args:
@@ -343,6 +347,10 @@ class BagWriter:
             chunk_bytes: MCAP chunk size, bytes.
             custom_data: rosbag2 ``custom_data`` (string to string).
             definitions: Message definition lookup (shared between bags).
+            compression: MCAP chunk compression, ``none``, ``zstd`` or ``lz4``
+                (both read by rosbag2_storage_mcap, rosbags and Foxglove; the
+                bag stays uncompressed at the rosbag2 level, as ``ros2 bag
+                record --storage-preset-profile zstd_fast`` writes it).
 
         Raises:
             BagError: The folder exists or a parameter is out of range.
@@ -352,6 +360,10 @@ class BagWriter:
             raise BagError(f'bag {self.path} exists already; not overwriting it')
         if split_s <= 0 or flush_s <= 0 or split_bytes <= 0 or chunk_bytes <= 0:
             raise BagError('split_s, split_bytes, flush_s and chunk_bytes must be > 0')
+        if compression not in CHUNK_COMPRESSION:
+            raise BagError(f'compression {compression!r} is not one of '
+                           f'{", ".join(CHUNK_COMPRESSION)}')
+        self._compression = CHUNK_COMPRESSION[compression]
         self._split_s = split_s
         self._split_bytes = split_bytes
         self._flush_s = flush_s
@@ -491,7 +503,7 @@ class BagWriter:
         self._file = _FileStats(f'{self.path.name}_{index}.mcap')
         self._stream = open(self.path / self._file.name, 'xb')
         self._mcap = Writer(self._stream, chunk_size=self._chunk_bytes,
-                            compression=CompressionType.NONE)
+                            compression=self._compression)
         self._mcap.start(profile='ros2', library=LIBRARY)
         self._channels = {}
         self._schemas: dict[str, int] = {}
@@ -580,7 +592,12 @@ def _is_complete(file_path: Path) -> bool:
 
 
 _READ_ERRORS = (McapError, struct.error, ValueError, EOFError, KeyError, IndexError,
-                UnicodeDecodeError, MemoryError)
+                UnicodeDecodeError, MemoryError, RuntimeError, OSError)
+try:   # chunk decompression errors (zstd, lz4) of a damaged chunk
+    from zstandard import ZstdError
+    _READ_ERRORS += (ZstdError,)
+except ImportError:  # pragma: no cover - mcap installs zstandard
+    pass
 
 
 def _iter_file(file_path: Path, topics: set[str] | None,
@@ -589,7 +606,7 @@ def _iter_file(file_path: Path, topics: set[str] | None,
     with open(file_path, 'rb') as stream:
         if not salvage:
             try:
-                reader = make_reader(stream)
+                reader = make_reader(stream, validate_crcs=True)
                 for schema, channel, message in reader.iter_messages(
                         topics=list(topics) if topics is not None else None, log_time_order=True):
                     yield BagMessage(channel.topic, schema.name if schema else '',
@@ -664,6 +681,21 @@ def read_bag(path: Path | str, topics: Iterable[str] | None = None) -> Iterator[
         complete = _is_complete(file_path)
         for message, _channel in _iter_file(file_path, wanted, salvage=not complete):
             yield message
+
+
+def verify_bag(path: Path | str) -> int:
+    """Read every message of a bag with CRC checks; returns the number of messages.
+
+    The metadata alone cannot show a damaged chunk; this reads (and
+    decompresses) all of them, so garbage inside a finished file is found.
+
+    Raises:
+        BagError: No bag there. BagCorruptError: A finished file is damaged.
+    """
+    count = 0
+    for _message in read_bag(path):
+        count += 1
+    return count
 
 
 def bag_topics(path: Path | str) -> dict[str, tuple[str, tuple[Qos, ...]]]:

@@ -14,7 +14,7 @@ import time
 from datetime import datetime
 from pathlib import Path
 
-from weld_bringup.bag import BagError, BagInfo, bag_info, reindex
+from weld_bringup.bag import BagError, BagInfo, bag_info, reindex, verify_bag
 
 
 def _print_info(info: BagInfo) -> None:
@@ -25,10 +25,14 @@ def _print_info(info: BagInfo) -> None:
                f' ({ns * 1e-9:.9f})'
 
     state = {'closed': 'closed cleanly',
-             'recovered': 'NOT closed (recorder died); read by recovery: '
-                          + ', '.join(info.recovered_files) if info.recovered_files else
+             'recovered': 'NOT closed (recorder died) or truncated: read up to the last whole '
+                          'chunk of ' + ', '.join(info.recovered_files)
+                          + ' (weld bag reindex makes it complete)' if info.recovered_files else
                           'NOT closed (recorder died); every file readable',
              'reindexed': 'recovered and reindexed'}.get(info.state, info.state)
+    if not info.metadata_version:
+        state += ('; no metadata.yaml: described from the .mcap files '
+                  '(weld bag reindex writes one)')
     size = info.size_bytes
     unit = next(u for u, s in (('GiB', 2**30), ('MiB', 2**20), ('KiB', 2**10), ('B', 1))
                 if size >= s or s == 1)
@@ -55,6 +59,8 @@ def cmd_info(args: argparse.Namespace) -> int:
     """``weld bag info BAG [--json]``."""
     try:
         info = bag_info(args.bag)
+        if args.verify:
+            verify_bag(args.bag)   # a damaged chunk is not in the metadata
     except BagError as error:
         print(f'weld bag info: error: {error}', file=sys.stderr)
         return 1
@@ -117,7 +123,8 @@ def cmd_record(args: argparse.Namespace) -> int:
     try:
         recorder = BagRecorder(node, output, topics=args.topics or None, exclude=args.exclude,
                                include_hidden=args.include_hidden,
-                               writer_options={'split_s': args.split_s, 'flush_s': args.flush_s})
+                               writer_options={'split_s': args.split_s, 'flush_s': args.flush_s,
+                                               'compression': args.compression})
         recorder.start()
         print(f'recording to {output} (Ctrl-C to stop)', flush=True)
         executor = SingleThreadedExecutor()
@@ -154,10 +161,14 @@ def cmd_play(args: argparse.Namespace) -> int:
     from weld_bringup.recorder import BagPlayer
 
     try:
-        bag_info(args.bag)  # a clear error before any node exists
+        info = bag_info(args.bag)  # a clear error before any node exists
     except BagError as error:
         print(f'weld bag play: error: {error}', file=sys.stderr)
         return 1
+    if info.recovered_files:
+        print(f'weld bag play: warning: {", ".join(info.recovered_files)} not closed or '
+              'truncated: playing what was salvaged up to the last whole chunk',
+              file=sys.stderr)
     rclpy, node = _node(f'weld_bag_player_{__import__("os").getpid()}', False)
     previous = signal.signal(signal.SIGTERM, _raise_stop)
     player = None
@@ -215,6 +226,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help='start a new .mcap file after this many seconds (default 10)')
     record.add_argument('--flush-s', type=float, default=1.0,
                         help='flush to disk at least this often, s (default 1)')
+    record.add_argument('--compression', choices=('none', 'zstd', 'lz4'), default='none',
+                        help='MCAP chunk compression (default none; zstd and lz4 are read by '
+                             'rosbag2, rosbags and Foxglove)')
     record.add_argument('--duration', type=float, default=0.0,
                         help='stop after this many seconds (default: until Ctrl-C)')
     record.set_defaults(func=cmd_record)
@@ -235,6 +249,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     info = sub.add_parser('info', help='describe a bag')
     info.add_argument('bag', help='bag folder')
     info.add_argument('--json', action='store_true', help='print JSON')
+    info.add_argument('--no-verify', dest='verify', action='store_false',
+                      help='describe from metadata.yaml only (default: read every chunk and '
+                           'check its CRC, so that a damaged bag is reported)')
     info.set_defaults(func=cmd_info)
 
     re_index = sub.add_parser('reindex', help='make a bag left by a dead recorder complete')

@@ -25,6 +25,7 @@ PLUGIN_MODULES = (
     'weld_laser.cli',
     'weld_scheduler.cli',
     'weld_bringup.bag_cli',
+    'weld_bringup.regress_cli',
     'weld_bringup.job_cli',
     'weld_bringup.up_cli',
     'weld_bringup.doctor_cli',

@@ -77,6 +77,7 @@ def read_bag_profiles(path: str | Path, topic: str = DEFAULT_TOPIC) -> Iterator[
     bag = Path(path)
     if bag.is_file():
         bag = bag.parent
+    _check_damage(bag)
     store = get_typestore(Stores.ROS2_JAZZY)
     try:
         reader = Reader(bag)
@@ -84,25 +85,57 @@ def read_bag_profiles(path: str | Path, topic: str = DEFAULT_TOPIC) -> Iterator[
     except Exception as exc:  # rosbags raises its own ReaderError and OSErrors
         raise ProfileSourceError(f'{path}: not a readable rosbag2: {exc}') from exc
     try:
-        connections = [c for c in reader.connections if c.topic == topic]
-        if not connections:
-            topics = sorted({c.topic for c in reader.connections})
-            raise ProfileSourceError(f'{path}: no topic {topic!r} (topics: {", ".join(topics)})')
-        wrong = [c.msgtype for c in connections if c.msgtype != 'sensor_msgs/msg/PointCloud2']
-        if wrong:
-            raise ProfileSourceError(f'{path}: topic {topic!r} is {wrong[0]}, not PointCloud2')
-        for i, (connection, _, raw) in enumerate(reader.messages(connections=connections)):
-            msg = store.deserialize_cdr(raw, connection.msgtype)
-            fields = {f.name: (int(f.offset), int(f.datatype)) for f in msg.fields}
-            try:
-                x, z = parse_profile_bytes(msg.data, fields, msg.width, msg.height,
-                                           msg.point_step, bool(msg.is_bigendian))
-            except ConversionError as exc:
-                raise ProfileSourceError(f'{path}: message {i} on {topic}: {exc}') from exc
-            stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-            yield OfflineProfile(i, stamp, x, z)
+        yield from _bag_profiles(reader, store, path, topic)
+    except ProfileSourceError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - a damaged chunk fails in rosbags or mcap
+        raise ProfileSourceError(f'{path}: damaged bag ({type(exc).__name__}: {exc})') from None
     finally:
         reader.close()
+
+
+_MCAP_MAGIC = b'\x89MCAP0\r\n'
+
+
+def _check_damage(bag: Path) -> None:
+    """Errors a rosbags reader would give less clearly: no metadata, a cut MCAP file."""
+    if not (bag / 'metadata.yaml').is_file():
+        raise ProfileSourceError(f'{bag}: no metadata.yaml (not a complete rosbag2 folder; '
+                                 'weld bag reindex writes one)')
+    for mcap in sorted(bag.glob('*.mcap')):
+        try:
+            with open(mcap, 'rb') as stream:
+                head = stream.read(len(_MCAP_MAGIC))
+                stream.seek(max(0, mcap.stat().st_size - len(_MCAP_MAGIC)))
+                tail = stream.read()
+        except OSError as exc:
+            raise ProfileSourceError(f'{mcap}: cannot read ({exc.strerror})') from None
+        if head != _MCAP_MAGIC:
+            raise ProfileSourceError(f'{mcap}: damaged bag: not an MCAP file (bad magic)')
+        if tail != _MCAP_MAGIC:
+            raise ProfileSourceError(f'{mcap}: truncated (no MCAP footer: cut while written or '
+                                     'copied); weld bag reindex recovers its whole chunks')
+
+
+def _bag_profiles(reader, store, path, topic: str) -> Iterator[OfflineProfile]:
+    """Profiles of an open rosbags Reader's PointCloud2 ``topic``."""
+    connections = [c for c in reader.connections if c.topic == topic]
+    if not connections:
+        topics = sorted({c.topic for c in reader.connections})
+        raise ProfileSourceError(f'{path}: no topic {topic!r} (topics: {", ".join(topics)})')
+    wrong = [c.msgtype for c in connections if c.msgtype != 'sensor_msgs/msg/PointCloud2']
+    if wrong:
+        raise ProfileSourceError(f'{path}: topic {topic!r} is {wrong[0]}, not PointCloud2')
+    for i, (connection, _, raw) in enumerate(reader.messages(connections=connections)):
+        msg = store.deserialize_cdr(raw, connection.msgtype)
+        fields = {f.name: (int(f.offset), int(f.datatype)) for f in msg.fields}
+        try:
+            x, z = parse_profile_bytes(msg.data, fields, msg.width, msg.height,
+                                       msg.point_step, bool(msg.is_bigendian))
+        except ConversionError as exc:
+            raise ProfileSourceError(f'{path}: message {i} on {topic}: {exc}') from exc
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        yield OfflineProfile(i, stamp, x, z)
 
 
 def read_profiles(path: str | Path, topic: str = DEFAULT_TOPIC) -> Iterator[OfflineProfile]:
