@@ -38,6 +38,7 @@ class FakeCell(Node):
         self.moves: list[tuple[float, MoveLinear.Goal]] = []
         self.arc_calls: list[bool] = []
         self.plans: list[PlanSchedule.Request] = []
+        self.scan_anchors: list[float] = []
         self.fault_time = None
         group = ReentrantCallbackGroup()
         self.create_service(Localize, '/localization/localize', self.localize, callback_group=group)
@@ -137,6 +138,12 @@ class FakeCell(Node):
             return result
         goal_handle.succeed()
         result.success = True
+        # an inspection whose scan ran out before the joint's start (marker far from it)
+        result.start_found = not ('start_not_seen' in self.faults
+                                  and not goal_handle.request.single_pass)
+        result.end_found = True
+        result.message = f'start {"found" if result.start_found else "not seen"}, end found'
+        self.scan_anchors.append(goal_handle.request.anchor)
         origin = goal_handle.request.seam_frame.position
         result.features.start_point = Point(x=origin.x, y=origin.y, z=origin.z)
         result.features.end_point = Point(x=origin.x, y=origin.y + 0.1, z=origin.z)
@@ -203,12 +210,17 @@ def test_whole_job_in_order(ros_context):
     # re-scans after layers 1 and 2, none before the cap (layer 3)
     assert [p.completed_passes for p in cell.plans] == [0, 1, 2, 0, 1, 2]
     assert all(math.isclose(g.weave_width, 0.002) for g in welds)
+    # every scan names the joint it measures by a point on it: the inspection the
+    # touch point (inspection_back_mm ahead of its start), the others the seam start
+    inspection, measuring = cell.scan_anchors[:2]
+    assert inspection == pytest.approx(0.2) and measuring == pytest.approx(0.015)
 
 
 @pytest.mark.parametrize('fault, expected', [
     ('no_joint', 'no joint in view'),
     ('no_groove_touch', 'no groove found'),
     ('no_groove_scan', 'no groove in any profile'),
+    ('start_not_seen', 'inspection: the start of joint 1 was not seen within the 520 mm'),
     ('wps_refused', 'schedule refused: heat input'),
     ('planner_silent', 'plan did not answer within 2 s'),
 ])

@@ -118,3 +118,21 @@ def test_scan_without_grooves_is_an_error():
         evaluate_scan(tags, frame, HAND_LASER)
     with pytest.raises(SeamScanError, match='no profiles'):
         evaluate_scan([], frame, HAND_LASER)
+
+
+def test_a_scan_across_joints_in_line_measures_the_one_at_the_anchor():
+    # joints 2 and 1 of the paper scene lie in line, 35 mm apart: a scan along joint 2
+    # runs on into joint 1
+    joint_2, joint_1 = SCENE.joint(2), SCENE.joint(1)
+    frame = joint_2.seam_pose @ Pose(np.array([0.0, -15.0, 0.0]))
+    tags = _scan(joint_2, frame, np.arange(0.0, 421.0, 2.0), 1, np.random.default_rng(3))
+    on_2 = evaluate_scan(tags, frame, HAND_LASER, anchor_y_mm=150.0)
+    assert on_2.start_detected and on_2.end_detected
+    assert on_2.length_mm == pytest.approx(joint_2.groove.length_mm, abs=2.0)
+    truth_2 = joint_2.seam_pose.inverse()
+    assert truth_2.transform_points(on_2.end_point_mm)[0][1] == pytest.approx(300.0, abs=1.0)
+    # anchored on joint 1: its start is seen, its end lies beyond the scan
+    on_1 = evaluate_scan(tags, frame, HAND_LASER, anchor_y_mm=400.0)
+    assert on_1.start_detected and not on_1.end_detected
+    start_in_1 = joint_1.seam_pose.inverse().transform_points(on_1.start_point_mm)[0]
+    assert start_in_1[1] == pytest.approx(0.0, abs=1.0)

@@ -66,9 +66,10 @@ class Sequencer(Node):
         'scan_speed_mm_s': (5.0, 0.5, 50.0, 'Speed of the measuring scan (paper: 5), mm/s.'),
         'profile_spacing_mm': (1.0, 0.1, 10.0, 'Profile spacing of the scans (paper: 1), mm.'),
         'overscan_mm': (15.0, 0.0, 100.0, 'Scan beyond each end of the joint, mm.'),
-        'inspection_back_mm': (40.0, 0.0, 300.0,
+        'inspection_back_mm': (200.0, 0.0, 500.0,
                                'Inspection starts this far behind the touch point along -Y of '
-                               '{W}, mm.'),
+                               '{W}, mm: beyond the joint start wherever the marker sits on '
+                               'the joint.'),
         'max_joint_length_mm': (520.0, 50.0, 2000.0, 'Length searched for the joint end, mm.'),
         'weave_frequency_hz': (1.0, 0.1, 10.0, 'Weave frequency of weaving passes, Hz.'),
         'run_in_mm': (5.0, 0.0, 20.0,
@@ -375,8 +376,11 @@ class Sequencer(Node):
         inspection_origin = translate_in_frame(
             Pose(groove_point_mm, marker.quaternion_xyzw), marker,
             np.array([0.0, -self.get_parameter('inspection_back_mm').value, 0.0]))
+        # the touch point is on this joint: of joints laid in line, the scan measures this one
+        back_mm = self.get_parameter('inspection_back_mm').value
         inspection = self._scan_seam(sequence, inspection_origin, settings.max_joint_length_mm,
-                                     settings.inspection_speed_mm_s, settings, 'inspection')
+                                     settings.inspection_speed_mm_s, settings, 'inspection',
+                                     anchor_mm=back_mm, ends_required=True)
         compensation = self._call(self._compensate, Compensate.Request(
             joint_pose=joint.pose, start_point=inspection.features.start_point,
             end_point=inspection.features.end_point, top_tilt=inspection.features.top_tilt),
@@ -460,22 +464,34 @@ class Sequencer(Node):
                                     np.array([0.0, -settings.overscan_mm, 0.0]))
         # the first scan measures the groove both ways (IQR per direction); a re-scan
         # only measures the fill, one way
+        # the ends bound every pass: the measuring scan must see both (a re-scan
+        # measures the fill, whose beads may hide the ends)
         scan = self._scan_seam(sequence, origin, length_mm + 2.0 * settings.overscan_mm,
                                settings.scan_speed_mm_s, settings,
-                               're-scan' if rescan else 'measuring scan', single_pass=rescan)
+                               're-scan' if rescan else 'measuring scan', single_pass=rescan,
+                               anchor_mm=settings.overscan_mm, ends_required=not rescan)
         return scan
 
     def _scan_seam(self, sequence: int, origin: Pose, length_mm: float, speed_mm_s: float,
-                   settings: JobSettings, what: str, single_pass: bool = False):
+                   settings: JobSettings, what: str, single_pass: bool = False,
+                   anchor_mm: float = 0.0, ends_required: bool = False):
         goal = ScanSeam.Goal(joint_sequence=sequence, seam_frame=pose_to_msg(origin),
                              scan_length=length_mm * MM, speed=speed_mm_s * MM,
                              profile_spacing=settings.profile_spacing_mm * MM,
-                             single_pass=single_pass)
+                             single_pass=single_pass, anchor=anchor_mm * MM)
         expected_s = length_mm / speed_mm_s
         result = self._action(self._scan, goal, what, JobState.SCANNING,
                               timeout_s=30.0 + 4.0 * expected_s)
         if not result.success:
             raise JobError(JobState.SCANNING, f'{what}: {result.message}')
+        if ends_required and not (result.start_found and result.end_found):
+            missing = ' and '.join(name for name, found in (('start', result.start_found),
+                                                            ('end', result.end_found))
+                                   if not found)
+            raise JobError(JobState.SCANNING,
+                           f'{what}: the {missing} of joint {sequence} was not seen within the '
+                           f'{length_mm:.0f} mm scanned ({result.message}); check '
+                           f'inspection_back_mm and max_joint_length_mm')
         return result
 
     def _plan_passes(self, features, procedure_file: str, completed: int):

@@ -266,10 +266,10 @@ class LaserProfilerNode(Node):
     def _on_goal(self, goal: ScanSeam.Goal) -> GoalResponse:
         max_speed = self.get_parameter('max_scan_speed_mm_s').value * MM
         if not (goal.scan_length > 0.0 and 0.0 < goal.speed <= max_speed
-                and goal.profile_spacing >= 0.0):
+                and goal.profile_spacing >= 0.0 and math.isfinite(goal.anchor)):
             self.get_logger().error(
                 f'scan_seam goal rejected: length {goal.scan_length} m, speed {goal.speed} m/s '
-                f'(max {max_speed}), spacing {goal.profile_spacing} m')
+                f'(max {max_speed}), spacing {goal.profile_spacing} m, anchor {goal.anchor} m')
             return GoalResponse.REJECT
         return GoalResponse.ACCEPT
 
@@ -295,6 +295,8 @@ class LaserProfilerNode(Node):
         seam_frame, tagged, evaluation = scan
         stamp = self.get_clock().now().to_msg()
         result.success = True
+        result.start_found = evaluation.start_detected
+        result.end_found = evaluation.end_detected
         result.features = scan_to_features_msg(evaluation, goal.joint_sequence, stamp)
         result.seam_path = seam_path_to_msg(evaluation.seam_path_mm, seam_frame, stamp)
         result.profiles = [profile_to_msg(t, t.features, _seconds_to_time(t.stamp_s))
@@ -370,7 +372,8 @@ class LaserProfilerNode(Node):
         # start and end from every profile; features and the result's profiles thinned
         evaluation = evaluate_scan(tagged, seam_frame, self._hand_laser,
                                    self.get_parameter('step_mm').value,
-                                   feature_spacing_mm=spacing_mm)
+                                   feature_spacing_mm=spacing_mm,
+                                   anchor_y_mm=goal.anchor / MM)
         return seam_frame, thin_profiles(tagged, spacing_mm, seam_frame), evaluation
 
     def _wait_for_profiles_until(self, stamp_s: float, timeout_s: float = 3.0) -> None:

@@ -296,7 +296,8 @@ def aggregate_feature(values: np.ndarray, directions: np.ndarray) -> FeatureStat
 
 def _edges(bevel_mm: np.ndarray, plateau_mm: float, step_mm: float,
            thickness_mm: np.ndarray | None = None,
-           tolerance_mm: float = 1.0) -> tuple[int | None, int | None]:
+           tolerance_mm: float = 1.0, y_mm: np.ndarray | None = None,
+           anchor_y_mm: float = 0.0) -> tuple[int | None, int | None]:
     """Indices of the first and last full profile of the specimen in a bevel sequence.
 
     A profile is on the specimen when its bevel height (and its thickness,
@@ -304,7 +305,10 @@ def _edges(bevel_mm: np.ndarray, plateau_mm: float, step_mm: float,
     where the 3-tap median-filtered sequence steps from more than ``step_mm``
     below the plateau (the paper's 5 mm rule) onto it. Profiles cut partly by
     an oblique laser plane at an end face (which see the table through the
-    gap, or lose part of a wall) are thus not counted as full ones.
+    gap, or lose part of a wall) are thus not counted as full ones. Where the
+    scan crosses several specimens (joints laid in line), the full profiles
+    fall into runs split by such steps; the specimen is the run nearest
+    ``anchor_y_mm`` (positions ``y_mm``, sorted; default: the profile index).
     """
     if plateau_mm <= step_mm or bevel_mm.size < 2:
         return None, None
@@ -317,7 +321,14 @@ def _edges(bevel_mm: np.ndarray, plateau_mm: float, step_mm: float,
             on &= ~(np.abs(thickness_mm - typical) >= tolerance_mm)   # NaN thickness passes
     if not on.any():
         return None, None
-    first, last = int(np.argmax(on)), int(on.size - 1 - np.argmax(on[::-1]))
+    full = np.flatnonzero(on)
+    stepped_down = np.cumsum(f < plateau_mm - step_mm)
+    # consecutive full profiles with a step-down between them belong to two specimens
+    breaks = np.flatnonzero(stepped_down[full[1:]] - stepped_down[full[:-1]] > 0)
+    runs = np.split(full, breaks + 1)
+    y = np.arange(bevel_mm.size, dtype=float) if y_mm is None else np.asarray(y_mm, float)
+    run = min(runs, key=lambda r: max(y[r[0]] - anchor_y_mm, anchor_y_mm - y[r[-1]], 0.0))
+    first, last = int(run[0]), int(run[-1])
     start = first if first > 0 and f[:first].min() < plateau_mm - step_mm else None
     end = last if last < f.size - 1 and f[last + 1:].min() < plateau_mm - step_mm else None
     return start, end
@@ -391,7 +402,8 @@ def thin_profiles(profiles: Sequence[TaggedProfile], spacing_mm: float,
 
 def evaluate_scan(profiles: Sequence[TaggedProfile], reference: Pose,
                   hand_laser: Pose, step_mm: float = 5.0,
-                  min_profiles: int = 5, feature_spacing_mm: float = 0.0) -> SeamScanResult:
+                  min_profiles: int = 5, feature_spacing_mm: float = 0.0,
+                  anchor_y_mm: float = 0.0) -> SeamScanResult:
     """Aggregate a scan (one or both directions) into the groove features of the seam.
 
     Args:
@@ -405,6 +417,9 @@ def evaluate_scan(profiles: Sequence[TaggedProfile], reference: Pose,
         feature_spacing_mm: Profile spacing of the feature statistics (the
             paper: 1 mm); the start and end use every profile, so their
             resolution is the sensor's, not this spacing.
+        anchor_y_mm: A point on this specimen along the reference's +Y, mm
+            (e.g. the touch point); where the scan crosses several specimens
+            in line, the one nearest it is measured.
 
     Returns:
         The aggregated features, the start/end points, length and seam path.
@@ -438,7 +453,7 @@ def evaluate_scan(profiles: Sequence[TaggedProfile], reference: Pose,
         bevel = np.nan_to_num(bevel, nan=0.0)
         thickness = np.array([p.features.thickness_mm if p.features.valid else math.nan
                               for p in seq])
-        i0, i1 = _edges(bevel, plateau, step_mm, thickness)
+        i0, i1 = _edges(bevel, plateau, step_mm, thickness, y_mm=y, anchor_y_mm=anchor_y_mm)
         lo = i0 if i0 is not None else 0
         hi = i1 if i1 is not None else len(seq) - 1
         if hi < lo:
