@@ -29,7 +29,8 @@ def test_sigkill_mid_job_leaves_a_readable_bag(tmp_path):
         [sys.executable, '-m', 'weld_bringup.cli', 'demo', '--runs-dir', str(runs),
          '--scene', str(CONFIG_DIR / 'scenes' / 'short_joint.yaml'),
          '-p', 'sequencer.capture_poses:=[361.0, 149.0, 10.0, 0.0, 89.0, 0.0]',
-         '-p', 'sequencer.max_joint_length_mm:=220.0'],
+         '-p', 'sequencer.max_joint_length_mm:=220.0',
+         '-p', 'sequencer.inspection_back_mm:=80.0'],
         env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     seen = []
     try:
