@@ -173,8 +173,9 @@ def test_hand_laser_off_by_1_mm_fails_the_seam_scan_comparison(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_planner_weight_change_fails_the_job_comparison():
-    """Cost weights that favour fewer passes change the job's schedule."""
-    comparison, actual = _replay('short_job', {'cost_weights': [0.05, 0.05, 0.90]})
+def test_a_deposition_coefficient_change_fails_the_job_comparison():
+    """a_H 1.15 instead of the procedure's 1.03: more metal per pass changes the schedule."""
+    comparison, actual = _replay('short_job', {'deposition_coefficient': 1.15})
+    assert actual['joints'][0]['success'], actual
     assert not comparison.ok, comparison.report()
     assert any('.schedule.' in d.key for d in comparison.differences)

@@ -226,10 +226,13 @@ def _damaged(source, target, how):
     data = bytearray(mcap.read_bytes())
     if how == 'cut':
         mcap.write_bytes(bytes(data[:len(data) // 2]))        # mid-chunk
-    elif how == 'garbage':
-        rng = np.random.default_rng(1)
-        start = len(data) // 3
-        data[start:start + 4096] = rng.integers(0, 256, 4096, dtype=np.uint8).tobytes()
+    elif how == 'garbage':     # 256 random bytes over the head of the second chunk
+        from mcap.reader import make_reader
+        with open(mcap, 'rb') as stream:
+            chunks = make_reader(stream).get_summary().chunk_indexes
+        start = sorted(c.chunk_start_offset for c in chunks)[1] + 1
+        data[start:start + 256] = np.random.default_rng(1).integers(
+            0, 256, 256, dtype=np.uint8).tobytes()
         mcap.write_bytes(bytes(data))
     elif how == 'no-metadata':
         (target / 'metadata.yaml').unlink()

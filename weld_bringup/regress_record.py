@@ -391,9 +391,8 @@ def record_job(bags_dir: Path, work: Path, say: Callable[[str], None],
             'recorded': {'first_schedule_passes': len(schedules[0]['passes']) if schedules
                          else None,
                          'schedules_published': len(schedules),
-                         'job': {'state': summary.get('state'),
-                                 'passes_completed': [j.get('passes_completed')
-                                                      for j in summary.get('joints', [])]},
+                         'job_passes_planned': [j.get('passes_planned')
+                                                for j in summary.get('joints', [])],
                          **_provenance('weld regress record --only short_job')}}
 
 

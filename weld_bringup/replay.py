@@ -442,6 +442,7 @@ class _Graph:
         if self.cell is not None:
             self.cell.stop()
         self.executor.shutdown(timeout_sec=5.0)
+        self._thread.join(timeout=5.0)   # no callback may run on a destroyed node
         for node in self.nodes:
             try:
                 node.destroy_node()

@@ -1,0 +1,52 @@
+# Expected outputs of a replay of the bag beside this file (weld_bringup/regress.py).
+# Regenerate: weld regress record --only NAME; accept a change: weld regress update.
+name: seam_scan
+kind: seam_scan
+description: 'laser_profiler ScanSeam over config/scenes/short_joint.yaml joint 1: true seam, 15 mm overscan,
+  20 mm/s both ways, profiles at 20 Hz; replayed through laser_profiler with a replayed robot'
+bag: seam_scan
+inputs:
+  goal:
+    joint_sequence: 1
+    seam_frame_kuka: [352.5303, 45.0117, -29.7383, 2.0, 1.5, -1.0]
+    scan_length_mm: 150.0
+    speed_mm_s: 20.0
+    profile_spacing_mm: 1.0
+    single_pass: false
+  parameters: {}
+tolerances: {features.*_mm.value: 0.05, features.*_deg.value: 0.2, features.*.spread: 0.05, features.groove_angle_deg.spread: 0.2,
+  features.*.samples: 6, features.length_mm: 0.5, features.start_point_mm.*: 0.5, features.end_point_mm.*: 0.5,
+  features.top_tilt_deg: 0.1, features.confidence: 0.05, profiles: 6, stalls: 1000000000.0}
+expected:
+  success: true
+  message: 80 profiles on the specimen, length 120.5 mm (start found, end found)
+  profiles: 109
+  moves: 3
+  stalls: 0
+  features:
+    thickness_mm: {value: 8.5003, spread: 0.0054, samples: 76}
+    groove_angle_deg: {value: 69.99, spread: 0.0558, samples: 80}
+    root_gap_mm: {value: 1.474, spread: 0.0, samples: 77}
+    root_face_mm: {value: 1.4817, spread: 0.006, samples: 79}
+    length_mm: 120.5034
+    start_point_mm: [352.3287, 60.1493, -30.2712]
+    end_point_mm: [348.0689, 180.559, -32.3736]
+    top_tilt_deg: -0.0878
+    confidence: 1.0
+recorded:
+  live_result:
+    message: 62 profiles on the specimen, length 121.0 mm (start found, end found)
+    features:
+      thickness_mm: {value: 8.4995, spread: 0.0052, samples: 62}
+      groove_angle_deg: {value: 69.9815, spread: 0.0655, samples: 62}
+      root_gap_mm: {value: 1.474, spread: 0.0, samples: 60}
+      root_face_mm: {value: 1.4807, spread: 0.0062, samples: 61}
+      length_mm: 121.0032
+      start_point_mm: [352.3287, 60.1495, -30.2705]
+      end_point_mm: [348.0513, 181.0587, -32.3821]
+      top_tilt_deg: -0.0879
+      confidence: 1.0
+  truth: {thickness_mm: 8.5, groove_angle_deg: 70.0, root_gap_mm: 1.5, root_face_mm: 1.5, length_mm: 120.0}
+  date: 2026-12-13 15:01 UTC
+  commit: ''
+  command: weld regress record --only seam_scan
