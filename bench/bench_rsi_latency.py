@@ -1,8 +1,10 @@
 """RSI reply latency of rsi_bridge against the simulated controller, beside a bare UDP echo.
 
 The controller side runs here (the RSI logic of weld_sim.rsi_robot on a 4 ms
-wall-clock schedule, timing each reply); the bridge runs as its own process
-(the real ``rsi_bridge`` node, publishing /rsi/tcp_pose every cycle). The
+wall-clock schedule, timing each reply); the bridge runs as its own processes
+(the real ``rsi_bridge`` node, publishing /rsi/tcp_pose every cycle, and its
+RSI loop process), twice: with ``rt_priority`` 0 (normal scheduling) and 50
+(SCHED_FIFO, the default where permitted). The
 floor is a bare Python UDP echo process measured the same way in the same run,
 alternating with the bridge in 5 s chunks so that both see the same load.
 Both are measured idle and with the other core loaded by a busy-loop process.
@@ -105,7 +107,7 @@ def measure(port: int, duration_s: float, echo: bool) -> dict:
             late_in_row = 0
             latencies.append(answered)
     sock.close()
-    lat_ms = np.array(latencies) * 1e3
+    lat_ms = np.array(latencies if latencies else [np.inf]) * 1e3
     return {
         '_latencies_ms': lat_ms,
         'load_average_1min_at_end': round(os.getloadavg()[0], 2),
@@ -120,12 +122,30 @@ def measure(port: int, duration_s: float, echo: bool) -> dict:
     }
 
 
-def start_bridge(port: int) -> subprocess.Popen:
+def wait_for_answers(port: int, timeout_s: float = 120.0) -> None:
+    """Send datagrams until the bridge answers one (its start-up on a loaded machine)."""
+    robot = RsiRobot(load_rsi_config(CONFIG), (350.0, 200.0, 150.0, 0.0, 90.0, 0.0),
+                     timeout_cycles=10 ** 9)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(('127.0.0.1', 0))
+        sock.settimeout(0.05)
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            sock.sendto(robot.datagram(), ('127.0.0.1', port))
+            try:
+                sock.recvfrom(65536)
+                return
+            except TimeoutError:
+                robot.end_cycle()
+    raise RuntimeError(f'the bridge on port {port} never answered')
+
+
+def start_bridge(port: int, rt_priority: int) -> subprocess.Popen:
     env = dict(os.environ, PYTHONUNBUFFERED='1')
     return subprocess.Popen(
         [sys.executable, '-m', 'weld_rsi_bridge.rsi_bridge_node', '--ros-args',
          '-p', f'rsi_config:={CONFIG}', '-p', f'port:={port}', '-p', 'bind_ip:=127.0.0.1',
-         '-p', 'ros_timeout_s:=0.0', '--log-level', 'warn'],
+         '-p', 'ros_timeout_s:=0.0', '-p', f'rt_priority:={rt_priority}', '--log-level', 'warn'],
         cwd=str(REPO), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
@@ -149,9 +169,14 @@ def run(duration_s: float, chunk_s: float = 5.0) -> dict:
     """Floor and bridge alternate in chunks, so both see the same machine load."""
     echo = subprocess.Popen([sys.executable, '-c', ECHO], stdout=subprocess.PIPE, text=True)
     echo_port = int(echo.stdout.readline())
-    bridge_port = free_port()
-    bridge = start_bridge(bridge_port)
-    time.sleep(3.0)
+    # The bridge twice: its loop process with normal scheduling, and at SCHED_FIFO 50
+    # (the node's default where permitted).
+    ports = {'rsi_bridge': free_port(), 'rsi_bridge_sched_fifo': free_port()}
+    bridges = [start_bridge(ports['rsi_bridge'], 0),
+               start_bridge(ports['rsi_bridge_sched_fifo'], 50)]
+    for port in ports.values():
+        wait_for_answers(port)
+    time.sleep(1.0)
     results = {}
     try:
         for load in ('idle', 'loaded'):
@@ -159,20 +184,22 @@ def run(duration_s: float, chunk_s: float = 5.0) -> dict:
             if load == 'loaded':
                 burner = subprocess.Popen([sys.executable, '-c', 'while True: pass'])
                 time.sleep(0.5)
-            floor_chunks, bridge_chunks = [], []
+            chunks = {'udp_echo_floor': [], **{name: [] for name in ports}}
             try:
                 for _ in range(max(1, round(duration_s / chunk_s))):
-                    floor_chunks.append(measure(echo_port, chunk_s, echo=True))
-                    bridge_chunks.append(measure(bridge_port, chunk_s, echo=False))
+                    chunks['udp_echo_floor'].append(measure(echo_port, chunk_s, echo=True))
+                    for name, port in ports.items():
+                        chunks[name].append(measure(port, chunk_s, echo=False))
             finally:
                 if burner is not None:
                     burner.kill()
                     burner.wait()
-            floor, measured = merge(floor_chunks), merge(bridge_chunks)
-            results[load] = {'udp_echo_floor': floor, 'rsi_bridge': measured,
-                             'p99_ratio_to_floor': round(measured['p99_ms'] / floor['p99_ms'], 3)}
+            results[load] = {name: merge(c) for name, c in chunks.items()}
+            floor = results[load]['udp_echo_floor']['p99_ms']
+            results[load]['p99_ratio_to_floor'] = {
+                name: round(results[load][name]['p99_ms'] / floor, 3) for name in ports}
     finally:
-        for p in (bridge, echo):
+        for p in (*bridges, echo):
             p.terminate()
             p.wait(timeout=10)
     return results

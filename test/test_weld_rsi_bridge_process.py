@@ -152,6 +152,12 @@ class Robot:
             if remaining > 0:
                 time.sleep(remaining)
 
+    def wait_for_replies(self, count: int, timeout_s: float = 20.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        while len(self.replies) < count and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert len(self.replies) >= count, 'the loop process never answered'
+
     def close(self):
         self._stop = True
         self.thread.join(timeout=2.0)
@@ -188,10 +194,7 @@ def test_loop_process_answers_while_its_parent_is_stopped(parent):
     process, port, child_pid = parent
     robot = Robot(port)
     try:
-        deadline = time.monotonic() + 10
-        while len(robot.replies) < 50 and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert len(robot.replies) >= 50, 'the loop process never answered'
+        robot.wait_for_replies(50)
         before = len(robot.replies)
         os.kill(process.pid, signal.SIGSTOP)          # the ROS side frozen (GIL and all) for 1 s
         time.sleep(1.0)
@@ -211,10 +214,8 @@ def test_loop_process_sends_stop_and_exits_when_its_parent_dies(parent):
     process, port, child_pid = parent
     robot = Robot(port)
     try:
-        deadline = time.monotonic() + 10
-        while len(robot.replies) < 50 and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert robot.replies and robot.replies[-1][1].values['Stop'] == 0.0
+        robot.wait_for_replies(50)
+        assert robot.replies[-1][1].values['Stop'] == 0.0
         killed_at = time.monotonic()
         os.kill(process.pid, signal.SIGKILL)
         process.wait(timeout=10)

@@ -36,6 +36,7 @@ import collections
 import dataclasses
 import gc
 import itertools
+import os
 import pickle
 import signal
 import socket
@@ -234,6 +235,16 @@ def child_main(udp_fd: int, ipc_fd: int) -> int:
         server.request_exit('the RSI loop process was terminated', True, _LINGER_S)
 
     signal.signal(signal.SIGTERM, on_term)
+    priority = int(setup.get('rt_priority', 0))
+    if priority > 0:
+        # As a real RSI PC runs its loop (ros2_control's controller manager does the same):
+        # real-time scheduling, so that other processes cannot delay a reply.
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            server.events.append(f'RSI loop process {os.getpid()} at SCHED_FIFO priority {priority}')
+        except (OSError, AttributeError) as exc:
+            server.events.append(f'RSI loop process: SCHED_FIFO priority {priority} not permitted '
+                                 f'({exc}); it runs with normal scheduling')
     ipc.send(pickle.dumps(('ready', controller.has_stop_signal)))
     ipc.setblocking(False)
     # Everything allocated so far is permanent: keep it out of the cyclic GC's
@@ -267,7 +278,7 @@ class RsiLoopProcess:
                  bind_ip: str = '0.0.0.0', port: int | None = None, robot_ip: str = '',
                  watchdog_s: float = 0.1, ros_timeout_s: float = 3.0, state_every: int = 1,
                  on_state: Callable[[RsiLoopProcess], None] | None = None,
-                 start_timeout_s: float = 60.0):
+                 rt_priority: int = 0, start_timeout_s: float = 60.0):
         """Bind the UDP socket, start the loop process and wait until it serves.
 
         Args:
@@ -284,6 +295,8 @@ class RsiLoopProcess:
             ros_timeout_s: Heartbeat silence after which the loop sends the stop, s (0: off).
             state_every: Send the state every N replies (each one calls ``on_state``).
             on_state: Called on the reader thread after each state message (publishing).
+            rt_priority: SCHED_FIFO priority of the loop process, 1..99 (0: normal
+                scheduling); where not permitted it runs normally and says so in an event.
             start_timeout_s: Wait this long for the process to serve, s.
 
         Raises:
@@ -324,10 +337,12 @@ class RsiLoopProcess:
         self._send({'config': config, 'mode': mode, 'cycle_s': self.cycle_s, 'limits': limits,
                     'stop_key': stop_key, 'rotation_speed_deg_s': self.rotation_speed_deg_s,
                     'robot_ip': robot_ip, 'watchdog_s': watchdog_s,
-                    'ros_timeout_s': ros_timeout_s, 'state_every': state_every})
+                    'ros_timeout_s': ros_timeout_s, 'state_every': state_every,
+                    'rt_priority': int(rt_priority)})
         self._ipc.settimeout(start_timeout_s)
         try:
-            reply = pickle.loads(self._ipc.recv(_MAX_MESSAGE) or pickle.dumps(('error', 'exited')))
+            reply = pickle.loads(self._ipc.recv(_MAX_MESSAGE) or pickle.dumps(
+                ('error', 'it exited before serving (its traceback is in this output)')))
         except (TimeoutError, OSError) as exc:
             self._process.kill()
             raise LoopProcessError(f'the RSI loop process did not start: {exc}') from exc

@@ -96,7 +96,7 @@ class RsiBridgeNode(Node):
             watchdog_s=self.get_parameter('watchdog_ms').value / 1000.0,
             ros_timeout_s=self.get_parameter('ros_timeout_s').value,
             state_every=self.get_parameter('pose_publish_every_n').value,
-            on_state=self._publish_pose)
+            on_state=self._publish_pose, rt_priority=self.get_parameter('rt_priority').value)
         self.controller = self.server
         if not self.controller.has_stop_signal:
             self.get_logger().warning(f'RECEIVE of {config_path} has no '
@@ -148,6 +148,9 @@ class RsiBridgeNode(Node):
                 'sends the stop signal, s (0: off)', value_range=(0.0, 60.0))
         declare('pose_publish_every_n', 1, 'publish /rsi/tcp_pose every N RSI cycles',
                 read_only=True, value_range=(1, 1000))
+        declare('rt_priority', 50, 'SCHED_FIFO priority of the RSI loop process, 1..99 (0: normal '
+                'scheduling); needs CAP_SYS_NICE or an rtprio limit, else it runs normally and '
+                'logs so', read_only=True, value_range=(0, 99))
         declare('stamp_from_ipoc', False, 'stamp messages with IPOC / 1000 s instead of the node '
                 "clock: in fast mode sim_robot's IPOC is its sim time in ms, so the bridge needs "
                 'no /clock subscription (run it with use_sim_time false)', read_only=True)

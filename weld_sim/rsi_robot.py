@@ -467,7 +467,9 @@ class RsiRobotLoop:
                 the cycle counts late and the next datagram goes out, s.
             max_real_time_factor: Fast mode: cap of sim time / wall time (0: none).
             bind_address: Local address of the controller's socket.
-            on_cycle: Called on the loop thread after every cycle (publishing).
+            on_cycle: Called on the loop thread once per cycle with the state the cycle's
+                datagram reports, right after sending it (publishing overlaps the PC's
+                reply), and once more when RSI stops.
         """
         self.robot = robot
         self.pc_address = pc_address
@@ -556,6 +558,13 @@ class RsiRobotLoop:
             self.robot.offer_reply(data)       # never accepted: the IPOC has moved on
             self.wrong_ipoc += 1
 
+    def _call_on_cycle(self) -> None:
+        if self.on_cycle is not None:
+            try:
+                self.on_cycle(self.robot)
+            except Exception as exc:  # noqa: BLE001 - publishing must not stop the controller
+                self.events.append(f'on_cycle failed: {exc!r}')
+
     def _run(self) -> None:
         robot = self.robot
         next_send = time.monotonic()
@@ -575,6 +584,8 @@ class RsiRobotLoop:
                         self._socket.sendto(robot.datagram(), self.pc_address)
                     except OSError as exc:
                         self.events.append(f'send failed: {exc}')
+                # Publish the state this datagram reports while the PC works on its reply.
+                self._call_on_cycle()
                 if self.fast_mode:
                     accepted = self._collect(time.monotonic() + self.fast_reply_timeout_s, True)
                 else:
@@ -588,11 +599,7 @@ class RsiRobotLoop:
                 robot.end_cycle()
                 if was_active and not robot.active:
                     self.events.append(f'RSI stopped: {robot.stop_reason}')
-            if self.on_cycle is not None:
-                try:
-                    self.on_cycle(robot)
-                except Exception as exc:  # noqa: BLE001 - publishing must not stop the controller
-                    self.events.append(f'on_cycle failed: {exc!r}')
+                    self._call_on_cycle()           # the last state: no datagram follows
             if self.fast_mode and self.max_real_time_factor > 0:
                 ahead = (robot.sim_time_s - sim_start) / self.max_real_time_factor - \
                     (time.monotonic() - wall_start)
