@@ -108,8 +108,8 @@ def hand_eye_from_images(rng, views=30, robot_error_mm=0.5, robot_error_deg=0.05
     told = []
     for pose in gripper:
         delta = Rotation.from_rotvec(np.radians(rng.normal(0, robot_error_deg, 3))).as_matrix()
-        told.append(Pose.from_matrix(homogeneous(pose.rotation @ delta,
-                                                 pose.position_mm + rng.normal(0, robot_error_mm, 3))))
+        shift = rng.normal(0, robot_error_mm, 3)
+        told.append(Pose.from_matrix(homogeneous(pose.rotation @ delta, pose.position_mm + shift)))
     report = {
         'views': views, 'board': '9x6 x 20 mm', 'used': len(boards),
         'camera_calibration': {
@@ -155,9 +155,10 @@ def main() -> None:
                         help='run only the calibration chain from images')
     args = parser.parse_args()
     if args.only_images:
-        print(json.dumps(hand_eye_from_images(np.random.default_rng(args.seed), args.board_views,
-                                              args.robot_error_mm, args.robot_error_deg),
-                         indent=2))
+        # seed + 1, as in the full run, so that both give the same figures
+        chain = hand_eye_from_images(np.random.default_rng(args.seed + 1), args.board_views,
+                                     args.robot_error_mm, args.robot_error_deg)
+        print(json.dumps(chain, indent=2))
         return
     rng = np.random.default_rng(args.seed)
     estimated_hand_eye, hand_eye = hand_eye_at_paper_noise(rng)

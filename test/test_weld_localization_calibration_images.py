@@ -9,6 +9,7 @@ bench runs the full 5 MP sensor.
 """
 
 import json
+import re
 
 import cv2
 import numpy as np
@@ -30,8 +31,10 @@ TRUTH = CellCalibration()
 CAMERA = binned_camera(TRUTH.camera, 4)
 TARGET = CheckerboardTarget(columns=9, rows=6, square_mm=20.0)
 METHODS = ('tsai', 'park', 'horaud', 'andreff', 'daniilidis')
-# gHe error against truth from noise-free robot poses and 12 images: OpenCV's Tsai
-# is the weakest in rotation on such sets (measured 0.1-0.7 deg), the others 0.01-0.03 deg
+# gHe error against truth from noise-free robot poses and 12 images. The sim's mount
+# turns the camera 180 deg from the TCP frame, where Tsai's tan(angle/2) is singular:
+# it measured 0.1-0.7 deg there (0.02 deg with the paper's 92 deg mount), the others
+# 0.01-0.03 deg
 TOLERANCE_MM = {'tsai': 1.5, 'park': 0.6, 'horaud': 0.6, 'andreff': 0.8, 'daniilidis': 0.6}
 TOLERANCE_DEG = {'tsai': 1.0, 'park': 0.1, 'horaud': 0.1, 'andreff': 0.1, 'daniilidis': 0.1}
 
@@ -101,7 +104,11 @@ def test_hand_eye_from_images_recovers_the_true_mount(hand_eye_set, method, caps
     # leave only the image noise, far under the paper's 1.42 mm / 0.0049 rad
     assert 0.0 < summary['residual_translation_mm'] < 1.5
     assert 0.0 < summary['residual_rotation_rad'] < 0.01
-    assert 'warning' not in stderr
+    if method == 'tsai':
+        assert summary['warnings'] == [w[len('warning: '):] for w in stderr.splitlines()]
+        assert 'singular' in stderr and re.search(r'turned 1(79|80)\.\d deg', stderr)
+    else:
+        assert 'warning' not in stderr and not summary['warnings']
 
 
 def test_hand_eye_text_output_names_the_skipped_images(hand_eye_set, capsys):

@@ -30,7 +30,7 @@ from __future__ import annotations
 import csv
 import itertools
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import cv2
@@ -41,6 +41,9 @@ from weld_core.frames import Pose, homogeneous, invert_homogeneous, rotation_ang
 from weld_localization.camera_calibration import (CameraCalibration, board_object_points,
                                                   find_board_corners, write_text_atomically)
 from weld_localization.errors import CalibrationError, DegenerateMotionError, ImageReadError
+
+# above this gHe rotation angle a Tsai result gets a conditioning warning, deg
+TSAI_MAX_ROTATION_DEG = 150.0
 
 METHODS = {
     'tsai': cv2.CALIB_HAND_EYE_TSAI,
@@ -209,6 +212,12 @@ def calibrate_hand_eye(tcp_in_base: list[np.ndarray], target_in_camera: list[np.
         raise CalibrationError(f'{method} gave no finite solution for this motion set')
     camera_in_tcp = homogeneous(rotation, np.asarray(translation).reshape(3))
     t_err, r_err, spread = target_consistency(gripper, target, camera_in_tcp)
+    angle = rotation_angle_deg(camera_in_tcp[:3, :3])
+    if key == 'tsai' and angle > TSAI_MAX_ROTATION_DEG:
+        # Tsai-Lenz solves for tan(angle/2) of gHe's rotation: ill-conditioned near 180 deg
+        motion = replace(motion, warnings=[*motion.warnings, (
+            f'the camera is turned {angle:.1f} deg from the TCP frame, where Tsai\'s '
+            f'parametrisation is singular (180 deg): prefer park, horaud or daniilidis')])
     return HandEyeResult(Pose.from_matrix(camera_in_tcp), key, t_err, r_err, spread, motion)
 
 
@@ -313,7 +322,7 @@ def orient_board_corners(gray: np.ndarray, corners: np.ndarray,
     def outer_square_level(first: int, along_row: int, along_column: int) -> float:
         # centre of the square diagonally outside corner `first`, half a square out each way
         corner = points[first]
-        centre = corner - 0.5 * (points[along_row] - corner) - 0.5 * (points[along_column] - corner)
+        centre = corner - 0.5 * ((points[along_row] - corner) + (points[along_column] - corner))
         radius = max(1, int(0.15 * np.linalg.norm(points[along_row] - corner)))
         x, y = int(round(centre[0])), int(round(centre[1]))
         h, w = gray.shape
