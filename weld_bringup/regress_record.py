@@ -37,6 +37,7 @@ from typing import Any
 import yaml
 
 from weld_bringup.bag import bag_info, bag_topics, read_bag, write_messages
+from weld_bringup.replay import wait_future
 from weld_bringup.regress import (BAGS_DIR, REPO_ROOT, RegressError, bag_path, expected_path,
                                   write_expected)
 
@@ -157,14 +158,6 @@ class _LiveGraph:
         self.supervisor.stop()
 
 
-def _wait(future, timeout_s: float, what: str):
-    event = threading.Event()
-    future.add_done_callback(lambda _f: event.set())
-    if not event.wait(timeout_s):
-        raise RegressError(f'{what} did not answer within {timeout_s:.0f} s')
-    return future.result()
-
-
 def _record(graph: _LiveGraph, folder: Path, topics: list[str], body: Callable[[], Any]) -> Any:
     """Record ``topics`` into ``folder`` while ``body`` runs; returns its result."""
     from weld_bringup.recorder import BagRecorder
@@ -216,8 +209,8 @@ def record_seam_scan(bags_dir: Path, work: Path, say: Callable[[str], None]) -> 
         client.wait_for_server(timeout_sec=30.0)
 
         def scan():
-            handle = _wait(client.send_goal_async(goal), 30.0, 'laser_profiler')
-            return _wait(handle.get_result_async(), 600.0, 'the seam scan').result
+            handle = wait_future(client.send_goal_async(goal), 30.0, 'laser_profiler')
+            return wait_future(handle.get_result_async(), 600.0, 'the seam scan').result
 
         say('weld regress: recording seam_scan (laser_profiler scanning short_joint)')
         result = _record(graph, work / 'seam_scan', SEAM_SCAN_TOPICS, scan)
@@ -264,8 +257,8 @@ def _move(graph: _LiveGraph, target) -> None:
     goal = MoveLinear.Goal(target=pose_to_stamped(target, 'base',
                                                   graph.node.get_clock().now().to_msg()),
                            speed=0.1, acceleration=0.5)
-    handle = _wait(mover.send_goal_async(goal), 30.0, 'rsi_bridge')
-    moved = _wait(handle.get_result_async(), 300.0, 'the move before recording').result
+    handle = wait_future(mover.send_goal_async(goal), 30.0, 'rsi_bridge')
+    moved = wait_future(handle.get_result_async(), 300.0, 'the move before recording').result
     if not moved.success:
         raise RegressError(f'the move before recording failed: {moved.message}')
 
@@ -322,7 +315,7 @@ def record_localization(bags_dir: Path, work: Path,
         client = graph.node.create_client(Localize, '/localization/localize')
         client.wait_for_service(timeout_sec=30.0)
         say('weld regress: recording localization (one binned frame at the capture pose)')
-        response = _record(graph, work / 'localization', LOCALIZATION_TOPICS, lambda: _wait(
+        response = _record(graph, work / 'localization', LOCALIZATION_TOPICS, lambda: wait_future(
             client.call_async(Localize.Request(timeout=10.0)), 120.0, 'qr_localizer'))
     if not response.success:
         raise RegressError(f'the live localisation failed: {response.message}')

@@ -458,7 +458,12 @@ def _overrides(parameters: Mapping[str, Any]) -> list:
     return [Parameter(name, value=value) for name, value in values.items()]
 
 
-def _wait_future(future, timeout_s: float, what: str):
+def wait_future(future, timeout_s: float, what: str):
+    """Wait for a future another thread's executor completes; its result.
+
+    Raises:
+        RegressError: No answer within ``timeout_s`` (wall time).
+    """
     event = threading.Event()
     future.add_done_callback(lambda _f: event.set())
     if not event.wait(timeout_s):
@@ -503,7 +508,9 @@ def replay_seam_scan(bag: Path | str, inputs: Mapping[str, Any],
             speed=float(goal_in['speed_mm_s']) * 1e-3,
             profile_spacing=float(goal_in.get('profile_spacing_mm', 0.0)) * 1e-3,
             single_pass=bool(goal_in.get('single_pass', False)))
-    except (KeyError, TypeError, ValueError) as error:
+        if 'anchor_mm' in goal_in:   # a point on the joint (the touch point), m in the goal
+            goal.anchor = float(goal_in['anchor_mm']) * 1e-3
+    except (KeyError, TypeError, ValueError, AttributeError) as error:
         raise RegressError(f'seam scan goal {goal_in}: {error}') from None
     params = dict(inputs.get('parameters') or {})
     params.update(parameters or {})
@@ -518,16 +525,19 @@ def replay_seam_scan(bag: Path | str, inputs: Mapping[str, Any],
             raise RegressError('laser_profiler does not serve /laser/scan_seam')
         _wait_for_subscribers(graph.cell, 10.0)
         graph.cell.start()
-        handle = _wait_future(client.send_goal_async(goal), 20.0, 'laser_profiler (goal)')
+        handle = wait_future(client.send_goal_async(goal), 60.0, 'laser_profiler (goal)')
         if not handle.accepted:
             raise RegressError('laser_profiler rejected the recorded scan goal')
-        result = _wait_future(handle.get_result_async(), timeout_s, 'the seam scan').result
+        result = wait_future(handle.get_result_async(), timeout_s, 'the seam scan').result
         del profiler
         out = {'success': bool(result.success), 'message': result.message,
                'profiles': len(result.profiles), 'moves': len(graph.cell.goals),
                'stalls': graph.cell.unanswered}
         if result.success:
             out['features'] = groove_features_dict(result.features)
+        for flag in ('start_found', 'end_found'):   # the action's own end flags, where it has them
+            if hasattr(result, flag):
+                out[flag] = bool(getattr(result, flag))
         return out
 
 
@@ -574,7 +584,7 @@ def replay_localization(bag: Path | str, inputs: Mapping[str, Any],
         if not graph.cell.wait(timeout_s):
             raise RegressError(f'the localisation bag did not play within {timeout_s:.0f} s')
         time.sleep(0.5)   # the last image and poses reach the node
-        response = _wait_future(client.call_async(Localize.Request(
+        response = wait_future(client.call_async(Localize.Request(
             timeout=float(inputs.get('localize_timeout_s', 0.5)))), timeout_s, 'qr_localizer')
         return {'success': bool(response.success), 'message': response.message,
                 'joints': [joint_location_dict(j) for j in response.joints]}
@@ -633,7 +643,7 @@ def replay_job(bag: Path | str, inputs: Mapping[str, Any],
         graph.cell.start()
         out = []
         for sequence, groove in requests.items():
-            response = _wait_future(client.call_async(PlanSchedule.Request(
+            response = wait_future(client.call_async(PlanSchedule.Request(
                 groove=groove, procedure_file=str(procedure))), timeout_s, 'multipass_planner')
             entry = {'sequence': sequence, 'success': bool(response.success),
                      'message': response.message, 'features': groove_features_dict(groove)}
