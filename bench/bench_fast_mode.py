@@ -108,6 +108,10 @@ def main() -> None:
     parser.add_argument('--clock-every', type=int, default=5, help='as config/graphs/sim.yaml')
     parser.add_argument('--pose-every', type=int, default=5, help='as config/graphs/sim.yaml')
     parser.add_argument('--joints-every', type=int, default=5, help='as config/graphs/sim.yaml')
+    parser.add_argument('--robot-rt-priority', type=int, default=0,
+                        help="sim_robot's controller thread at SCHED_FIFO (0: normal)")
+    parser.add_argument('--bridge-rt-priority', type=int, default=50,
+                        help="the bridge's loop process at SCHED_FIFO (the node's default)")
     args = parser.parse_args()
 
     import rclpy
@@ -126,11 +130,11 @@ def main() -> None:
         node('weld_rsi_bridge.rsi_bridge_node', f'rsi_config:={CONFIG}', f'port:={port}',
              'bind_ip:=127.0.0.1', f'cycle_ms:={args.cycle_ms}', f'use_sim_time:={args.bridge_sim_time}',
              f'stamp_from_ipoc:={"true" if args.bridge_sim_time == "false" else "false"}',
-             f'pose_publish_every_n:={args.pose_every}'),
+             f'pose_publish_every_n:={args.pose_every}', f'rt_priority:={args.bridge_rt_priority}'),
         node('weld_sim.sim_robot_node', f'rsi_config:={CONFIG}', 'fast_mode:=true',
              'pc_ip:=127.0.0.1', f'pc_port:={port}', f'cycle_ms:={args.cycle_ms}',
              f'pose_every_n_cycles:={args.pose_every}', f'clock_every_n_cycles:={args.clock_every}',
-             f'joints_every_n_cycles:={args.joints_every}'),
+             f'joints_every_n_cycles:={args.joints_every}', f'rt_priority:={args.robot_rt_priority}'),
     ]
     sensors = []
     if args.with_sensors:
@@ -202,7 +206,8 @@ def main() -> None:
             'machine': f'{platform.node()} {os.cpu_count()} cpu {platform.machine()}',
             'load_average_1min': round(os.getloadavg()[0], 2),
             'cycle_ms': args.cycle_ms, 'clock_every_n_cycles': args.clock_every,
-            'pose_every_n_cycles': args.pose_every, 'joints_every_n_cycles': args.joints_every, 'bridge_use_sim_time': args.bridge_sim_time,
+            'pose_every_n_cycles': args.pose_every, 'bridge_rt_priority': args.bridge_rt_priority,
+            'robot_rt_priority': args.robot_rt_priority, 'joints_every_n_cycles': args.joints_every, 'bridge_use_sim_time': args.bridge_sim_time,
             'nodes': ['sim_robot', 'rsi_bridge'] + sensors,
             'move': {'length_mm': args.length_mm, 'speed_mm_s': args.speed_mm_s,
                      'weave_mm': 3.0, 'success': result.success,

@@ -89,12 +89,13 @@ def measure(port: int, duration_s: float, echo: bool) -> dict:
                 reply, _ = sock.recvfrom(65536)
             except TimeoutError:
                 break
+            arrived = time.perf_counter()      # before checking it: the floor checks nothing
             if echo:
                 ok = reply == data
             else:
                 ok = robot.offer_reply(reply) == 'accepted'
             if ok and answered is None:
-                answered = time.perf_counter() - sent
+                answered = arrived - sent
         robot.end_cycle()
         if now < warmup_end:
             continue

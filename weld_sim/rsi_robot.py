@@ -33,6 +33,7 @@ Units: mm, deg, s; base frame.
 from __future__ import annotations
 
 import math
+import os
 import socket
 import threading
 import time
@@ -456,7 +457,7 @@ class RsiRobotLoop:
     def __init__(self, robot: RsiRobot, pc_address: tuple[str, int], fast_mode: bool = False,
                  fast_reply_timeout_s: float = 0.05, max_real_time_factor: float = 0.0,
                  bind_address: tuple[str, int] = ('0.0.0.0', 0),
-                 on_cycle: Callable[[RsiRobot], None] | None = None):
+                 on_cycle: Callable[[RsiRobot], None] | None = None, rt_priority: int = 0):
         """Open the socket (not yet running).
 
         Args:
@@ -470,6 +471,9 @@ class RsiRobotLoop:
             on_cycle: Called on the loop thread once per cycle with the state the cycle's
                 datagram reports, right after sending it (publishing overlaps the PC's
                 reply), and once more when RSI stops.
+            rt_priority: SCHED_FIFO priority of the loop thread, 1..99, as the controller's
+                RSI runs in real time (0: normal scheduling; where not permitted it runs
+                normally and says so in :attr:`events`).
         """
         self.robot = robot
         self.pc_address = pc_address
@@ -477,6 +481,7 @@ class RsiRobotLoop:
         self.fast_reply_timeout_s = float(fast_reply_timeout_s)
         self.max_real_time_factor = float(max_real_time_factor)
         self.on_cycle = on_cycle
+        self.rt_priority = int(rt_priority)
         self.replies = 0
         self.late_cycles = 0
         self.wrong_ipoc = 0
@@ -566,6 +571,13 @@ class RsiRobotLoop:
                 self.events.append(f'on_cycle failed: {exc!r}')
 
     def _run(self) -> None:
+        if self.rt_priority > 0:
+            try:       # this thread only (Linux schedules threads)
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
+                self.events.append(f'RSI thread at SCHED_FIFO priority {self.rt_priority}')
+            except (OSError, AttributeError) as exc:
+                self.events.append(f'SCHED_FIFO priority {self.rt_priority} not permitted ({exc}): '
+                                   'normal scheduling')
         robot = self.robot
         next_send = time.monotonic()
         wall_start = time.monotonic()

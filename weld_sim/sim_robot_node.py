@@ -73,7 +73,7 @@ class SimRobotNode(Node):
         self.loop = RsiRobotLoop(self.robot, address, fast_mode=self._fast,
                                  fast_reply_timeout_s=p['fast_reply_timeout_ms'] / 1000.0,
                                  max_real_time_factor=p['max_real_time_factor'],
-                                 on_cycle=self._on_cycle)
+                                 on_cycle=self._on_cycle, rt_priority=p['rt_priority'])
         self._last_status = None
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.2, self._publish_status, clock=steady)
@@ -120,6 +120,9 @@ class SimRobotNode(Node):
                 value_range=(1, 1000))
         declare('pose_every_n_cycles', 1, 'publish /sim/tcp_pose_true every N cycles',
                 value_range=(1, 1000))
+        declare('rt_priority', 0, 'SCHED_FIFO priority of the controller thread, 1..99 (0: normal '
+                'scheduling); where not permitted it runs normally and logs so',
+                value_range=(0, 99))
         declare('sim_start_time_s', 1.0, 'fast mode: sim time at the first cycle, s',
                 value_range=(0.0, 1.0e9))
 
