@@ -535,9 +535,6 @@ def replay_seam_scan(bag: Path | str, inputs: Mapping[str, Any],
                'stalls': graph.cell.unanswered}
         if result.success:
             out['features'] = groove_features_dict(result.features)
-        for flag in ('start_found', 'end_found'):   # the action's own end flags, where it has them
-            if hasattr(result, flag):
-                out[flag] = bool(getattr(result, flag))
         return out
 
 
