@@ -182,7 +182,9 @@ def run_job(options: DemoOptions, say=print) -> tuple[int, Path]:
                 break
         if outcome['error'] is not None:
             say(f'weld demo: {outcome["error"]}')
-        time.sleep(1.5)  # let the last status and records reach the bag
+        else:
+            _wait_for_final_status(recorder)
+        time.sleep(1.0)  # the last joint records travel on their own topic
     except KeyboardInterrupt:
         outcome['error'] = 'interrupted'
         say('weld demo: interrupted; stopping the cell')
@@ -204,6 +206,22 @@ def run_job(options: DemoOptions, say=print) -> tuple[int, Path]:
     code = write_outputs(run_dir, options, wall_time_s, say)
     ok = result is not None and result.success and code == 0
     return (0 if ok else 1), run_dir
+
+
+def _wait_for_final_status(recorder, timeout_s: float = 15.0) -> bool:
+    """Wait until the bag holds a JobStatus in an end state (a loaded machine delays it)."""
+    from rclpy.serialization import deserialize_message
+    from weld_bringup.job import JobState
+    from weld_interfaces.msg import JobStatus
+
+    final = {JobState.DONE.value, JobState.FAULT.value, JobState.ABORTED.value}
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        data = recorder.last_message('/job/status')
+        if data is not None and deserialize_message(data, JobStatus).state in final:
+            return True
+        time.sleep(0.1)
+    return False
 
 
 def write_outputs(run_dir: Path, options: DemoOptions, wall_time_s: float | None,

@@ -129,6 +129,7 @@ class BagRecorder:
         self._failed: set[str] = set()
         self._timer = None
         self._lock = threading.Lock()
+        self._last: dict[str, bytes] = {}
         self._running = False
 
     @property
@@ -215,7 +216,13 @@ class BagRecorder:
                 if not self._running:
                     return
                 self._writer.write(topic, self._node.get_clock().now().nanoseconds, data)
+                self._last[topic] = data
         return on_message
+
+    def last_message(self, topic: str) -> bytes | None:
+        """The CDR bytes of the last message recorded on a topic, or None."""
+        with self._lock:
+            return self._last.get(topic)
 
 
 class BagPlayer:
