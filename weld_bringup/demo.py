@@ -279,7 +279,10 @@ def format_summary(facts: dict) -> str:
         text = ', '.join(f'{key.split("_")[0]} {value["error"]:+.2f}'
                          for key, value in errors.items())
         fill = joint.get('fill')
-        fill_text = (f'; fill {100 * fill["fill_fraction"]:.0f} %' if fill else '')
+        fill_text = (f'; fill {100 * fill["fill_fraction"]:.0f} % of the groove '
+                     f'({100 * (fill.get("fill_fraction_welded") or 0.0):.0f} % where welded, '
+                     f'{fill.get("welded_length_mm") or 0.0:.0f} of '
+                     f'{fill.get("joint_length_mm") or 0.0:.0f} mm welded)' if fill else '')
         lines.append(f'  joint {joint["sequence"]}: {"welded" if joint["success"] else "FAILED"}'
                      f', {joint["passes_completed"]}/{joint["passes_planned"]} passes'
                      f'{fill_text}; feature errors vs truth: {text or "n/a"}')

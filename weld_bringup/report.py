@@ -95,6 +95,9 @@ def summary(record: JobRecord, wall_time_s: float | None = None) -> dict[str, An
             entry['fill'] = {'deposited_area_mm2': fill['deposited_area_mm2_mean'],
                              'groove_area_mm2': groove_area,
                              'fill_fraction': fill['fill_fraction_mean'],
+                             'fill_fraction_welded': fill.get('fill_fraction_welded_median'),
+                             'welded_length_mm': fill.get('deposited_length_mm'),
+                             'joint_length_mm': truth['groove'].get('length_mm'),
                              'fill_height_mm': fill.get('fill_height_mm_centre_mean'),
                              'thickness_mm': truth['groove']['thickness_mm']}
         joints.append(entry)
@@ -319,11 +322,14 @@ def render_html(record: JobRecord, schedules: dict[int, Schedule],
                   p.arc_time_s] for p in schedule.passes]))
         fill = facts['joints'][record.joints.index(joint)].get('fill')
         if fill:
-            parts.append(_table(['deposited area mm²', 'groove area mm²', 'fill fraction',
+            parts.append(_table(['deposited area mm² (seam mean)', 'groove area mm²',
+                                 'fill fraction (seam mean)', 'fill fraction (welded, median)',
+                                 'welded length mm', 'joint length mm',
                                  'fill height mm (centre)', 'plate thickness mm'],
                                 [[fill['deposited_area_mm2'], fill['groove_area_mm2'],
-                                  fill['fill_fraction'], fill['fill_height_mm'],
-                                  fill['thickness_mm']]]))
+                                  fill['fill_fraction'], fill.get('fill_fraction_welded'),
+                                  fill.get('welded_length_mm'), fill.get('joint_length_mm'),
+                                  fill['fill_height_mm'], fill['thickness_mm']]]))
 
     parts.append('<h2>RSI timing</h2>')
     rsi = rsi_plot(record)

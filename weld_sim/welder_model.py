@@ -287,7 +287,7 @@ class WelderModel:
     # --- truth ------------------------------------------------------------------------
 
     def fill_summary(self) -> list[dict]:
-        """Per joint: deposited area (mean, min, max over the seam), fill level and fraction.
+        """Per joint: deposited area (over the seam, and over its welded stretch), fill level.
 
         Returns:
             JSON-ready dicts, mm and mm^2.
@@ -299,6 +299,7 @@ class WelderModel:
             centre = np.argmin(np.abs(grid.x_mm))
             level = grid.top_mm[:, centre]
             groove_area = joint.groove.area_mm2()
+            welded = area > 0.0
             out.append({
                 'sequence': joint.sequence,
                 'deposited_area_mm2_mean': float(area.mean()),
@@ -307,7 +308,12 @@ class WelderModel:
                 'fill_fraction_mean': float(area.mean() / groove_area) if groove_area else 0.0,
                 'fill_height_mm_centre_mean': (float(np.nanmean(level))
                                                if np.any(np.isfinite(level)) else None),
-                'deposited_length_mm': float((area > 0).sum() * grid.dy_mm),
+                'deposited_length_mm': float(welded.sum() * grid.dy_mm),
+                # over the welded stretch only: a fill short of the ends shows in the length
+                'deposited_area_mm2_welded_median': (float(np.median(area[welded]))
+                                                     if welded.any() else 0.0),
+                'fill_fraction_welded_median': (float(np.median(area[welded]) / groove_area)
+                                                if welded.any() and groove_area else 0.0),
                 'revision': grid.revision,
             })
         return out
