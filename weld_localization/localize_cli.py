@@ -9,6 +9,7 @@ at the frame's stamp.
 from __future__ import annotations
 
 import argparse
+import bisect
 import json
 import sys
 from pathlib import Path
@@ -19,6 +20,7 @@ from weld_core.errors import WeldError
 from weld_core.frames import Pose
 
 _CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'cell'
+POSE_WINDOW = 50   # poses decoded on each side of a frame's stamp (0.2 s at 250 Hz)
 
 
 class BagFrameError(WeldError):
@@ -47,17 +49,17 @@ def _bag_frame(bag: str, image_topic: str, pose_topic: str, camera_topic: str, i
                                        stamp_to_seconds)
     from weld_localization.localization import PoseBuffer
 
-    poses: list[tuple[float, Pose]] = []
+    raw_poses: list[bytes] = []
     infos: list[tuple[float, CameraInfo]] = []
     chosen, count = None, 0
     for message in read_bag(bag, {image_topic, pose_topic, camera_topic}):
+        # raw bytes only: decoding every frame, or the 250 Hz poses of a whole job, is slow
         if message.topic == image_topic:
             if index < 0 or count == index:
-                chosen = message   # the raw bytes only: decoding every frame is slow
+                chosen = message
             count += 1
         elif message.topic == pose_topic:
-            msg = deserialize_message(bytes(message.data), PoseStamped)
-            poses.append((stamp_to_seconds(msg.header.stamp), msg_to_pose(msg.pose)))
+            raw_poses.append(message.data)
         elif message.topic == camera_topic:
             msg = deserialize_message(bytes(message.data), CameraInfo)
             infos.append((stamp_to_seconds(msg.header.stamp), msg))
@@ -66,10 +68,17 @@ def _bag_frame(bag: str, image_topic: str, pose_topic: str, camera_topic: str, i
     image_msg = deserialize_message(bytes(chosen.data), Image)
     stamp = stamp_to_seconds(image_msg.header.stamp)
     tcp = None
-    if poses:
-        buffer = PoseBuffer(capacity=len(poses))
-        for pose_stamp, pose in poses:
-            buffer.add(pose_stamp, pose)
+    if raw_poses:
+        def decoded(i: int) -> PoseStamped:
+            return deserialize_message(bytes(raw_poses[i]), PoseStamped)
+
+        # poses are recorded in stamp order: bisect on the stamps, decode a window around
+        i = bisect.bisect_left(range(len(raw_poses)), stamp,
+                               key=lambda j: stamp_to_seconds(decoded(j).header.stamp))
+        buffer = PoseBuffer(capacity=2 * POSE_WINDOW)
+        for j in range(max(0, i - POSE_WINDOW), min(len(raw_poses), i + POSE_WINDOW)):
+            msg = decoded(j)
+            buffer.add(stamp_to_seconds(msg.header.stamp), msg_to_pose(msg.pose))
         try:
             tcp = buffer.pose_at(stamp, pose_tolerance_s)
         except WeldError as exc:
