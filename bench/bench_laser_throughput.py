@@ -34,6 +34,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import platform
 import sys
 import time
@@ -46,7 +47,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from weld_core.frames import Pose, homogeneous, matrix_to_kuka_abc, rotation_x, rotation_y, rotation_z  # noqa: E402
 from weld_core.groove import VGroove  # noqa: E402
 from weld_laser.laser_profiler_node import laser_lead_mm  # noqa: E402
-from weld_laser.profile_features import extract_profile_features  # noqa: E402
+from weld_laser.profile_features import (extract_profile_batch,  # noqa: E402
+                                         extract_profile_features, warm_up)
 from weld_laser.seam_scan import cross_section_profile, evaluate_scan, tag_profile  # noqa: E402
 from weld_laser.synthetic import ProfilePlacement, synthesize_profile  # noqa: E402
 from weld_localization.angle_compensation import compensate  # noqa: E402
@@ -66,7 +68,9 @@ PAPER_TABLE_3_5_BEFORE = {'X_mm': 2.08, 'Y_mm': 3.94, 'Z_mm': 1.41,
 
 
 def throughput(seconds: float = 5.0) -> dict:
-    """Profiles per second of the extraction over a mix of grooves (one core)."""
+    """Profiles per second of the extraction over a mix of grooves (one core):
+    the per-profile API (``extract_profile_features``, a dataclass per profile)
+    and the batch API (``extract_profile_batch``, one call for all)."""
     rng = np.random.default_rng(0)
     profiles = []
     for t, a, g, f in [(8, 60, 0.0, 1.0), (12, 90, 2.0, 1.5), (16, 105, 1.0, 2.0),
@@ -76,19 +80,31 @@ def throughput(seconds: float = 5.0) -> dict:
                 VGroove(t, a, g, f), ProfilePlacement(seam_x_mm=rng.uniform(-5, 5),
                                                       tilt_deg=rng.uniform(-5, 5)),
                 n_points=1280, noise_mm=0.02, dropout_bursts=4, outlier_fraction=0.01, rng=rng))
-    for x, z in profiles[:5]:
-        extract_profile_features(x, z)          # warm-up
-    count, start = 0, time.perf_counter()
-    while time.perf_counter() - start < seconds:
-        for x, z in profiles:
-            extract_profile_features(x, z)
-        count += len(profiles)
-    elapsed = time.perf_counter() - start
-    rate = count / elapsed
-    return {'profiles': count, 'points_per_profile': 1280, 'seconds': round(elapsed, 3),
-            'profiles_per_s': round(rate, 1), 'ms_per_profile': round(1e3 / rate, 3),
-            'ratio_to_2910_max_2000hz': round(rate / SCANCONTROL_2910_MAX_HZ, 3),
-            'ratio_to_paper_100hz': round(rate / PAPER_PROFILE_HZ, 2), 'goal_ratio': 10.0}
+    xs = np.array([x for x, _ in profiles])
+    zs = np.array([z for _, z in profiles])
+    warm_up()       # compile or load the kernel outside the timing
+    out = {'points_per_profile': 1280, 'goal_ratio': 10.0,
+           'load_average_1min': round(os.getloadavg()[0], 2)}
+    for name, run in (('single', lambda: [extract_profile_features(x, z) for x, z in profiles]),
+                      ('batch', lambda: extract_profile_batch(xs, zs))):
+        # CPU time of this process (one core); best and median of 1 s chunks, as the
+        # machine is shared (the best chunk is the least disturbed one)
+        chunks, count, start = [], 0, time.process_time()
+        while time.process_time() - start < seconds:
+            t0, n = time.process_time(), 0
+            while time.process_time() - t0 < 1.0:
+                run()
+                n += len(profiles)
+            chunks.append(n / (time.process_time() - t0))
+            count += n
+        best, median = max(chunks), float(np.median(chunks))
+        out[name] = {'profiles': count, 'profiles_per_s_best': round(best, 1),
+                     'profiles_per_s_median': round(median, 1),
+                     'us_per_profile_best': round(1e6 / best, 1),
+                     'ratio_to_2910_max_2000hz_best': round(best / SCANCONTROL_2910_MAX_HZ, 2),
+                     'ratio_to_2910_max_2000hz_median': round(median / SCANCONTROL_2910_MAX_HZ, 2),
+                     'ratio_to_paper_100hz_best': round(best / PAPER_PROFILE_HZ, 1)}
+    return out
 
 
 def _scan(model, frame: Pose, hand_true: Pose, hand_nominal: Pose, ys, direction, rng):

@@ -50,7 +50,7 @@ from weld_core.qos import LATCHED_QOS, SENSOR_QOS, STATE_QOS
 from weld_interfaces.action import MoveLinear, ScanSeam
 from weld_interfaces.msg import GrooveProfile
 from weld_laser.conversions import profile_to_msg, scan_to_features_msg, seam_path_to_msg
-from weld_laser.profile_features import ExtractionParams, extract_profile_features
+from weld_laser.profile_features import ExtractionParams, extract_profile_features, warm_up
 from weld_laser.seam_scan import (PoseBuffer, PoseInterpolationError, SeamScanError,
                                   TaggedProfile, cross_section_profile, evaluate_scan,
                                   tag_profile, thin_profiles)
@@ -68,6 +68,9 @@ class LaserProfilerNode(Node):
     def __init__(self, **kwargs) -> None:
         """Create the node; ``kwargs`` go to :class:`rclpy.node.Node` (e.g. ``context``)."""
         super().__init__('laser_profiler', **kwargs)
+        # the compiled extraction: loaded (or compiled once per machine) now, not
+        # on the first profile of a scan
+        warm_up()
         self._declare_parameters()
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._hand_laser = self._load_hand_laser()

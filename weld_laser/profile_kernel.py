@@ -37,6 +37,12 @@ N_OUT = 36
 
 KIND_EMPTY, KIND_FILLED = 0.0, 1.0
 
+#: Compiled with numpy's error model (a division by zero gives inf/NaN, which the
+#: checks reject, instead of raising) and the fast-math flags that keep NaN and
+#: inf semantics (reassociation lets LLVM vectorise the sums).
+_jit = njit(cache=True, error_model='numpy',
+            fastmath={'nsz', 'arcp', 'contract', 'afn', 'reassoc'})
+
 # --- parameter vector ----------------------------------------------------------------
 (P_MIN_THICK, P_MAX_THICK, P_MIN_ANGLE, P_MAX_ANGLE, P_ANGLE_MARGIN, P_MAX_GAP,
  P_MIN_DEPTH, P_NOISE, P_MIN_STEP, P_TAPS, P_MIN_POINTS, P_BAND, P_REF_THICK) = range(13)
@@ -49,7 +55,7 @@ N_PARAMS = 13
  REASON_BEVEL) = range(1, 17)
 
 
-@njit(cache=True)
+@_jit
 def _select(a, k):
     """k-th smallest of ``a`` (0-based), reordering ``a`` in place (quickselect,
     median-of-three pivot: linear also on sorted input, where numba's
@@ -84,7 +90,7 @@ def _select(a, k):
     return a[k]
 
 
-@njit(cache=True)
+@_jit
 def _median(v):
     """Median (the mean of the middle two for an even count), as np.median."""
     n = v.size
@@ -97,7 +103,15 @@ def _median(v):
     return 0.5 * (upper + a[:k].max())
 
 
-@njit(cache=True)
+@_jit
+def _sorted_median(v):
+    """Median of an ascending array."""
+    n = v.size
+    k = n // 2
+    return v[k] if n % 2 else 0.5 * (v[k - 1] + v[k])
+
+
+@_jit
 def _percentile(v, q):
     """q-th percentile with linear interpolation, as np.percentile."""
     n = v.size
@@ -111,14 +125,14 @@ def _percentile(v, q):
     return low + (pos - k) * (high - low)
 
 
-@njit(cache=True)
+@_jit
 def _quality(rms, noise):
     """1 for residuals at the expected noise, falling off above it."""
     e = max(rms - noise, 0.0) / (3.0 * noise)
     return 1.0 / (1.0 + e * e)
 
 
-@njit(cache=True)
+@_jit
 def _fit_line(u, v, band, iterations=6):
     """Orthogonal line with Tukey-biweight reweighting (cutoff = 2 x inlier band).
 
@@ -140,8 +154,8 @@ def _fit_line(u, v, band, iterations=6):
             ascending = False
             break
     if ascending:      # sensor order is nearly always ascending: no sort needed
-        ax, ay = _median(u[:half]), _median(v[:half])
-        bx, by = _median(u[half:]), _median(v[half:])
+        ax, ay = _sorted_median(u[:half]), _median(v[:half])
+        bx, by = _sorted_median(u[half:]), _median(v[half:])
     else:
         order = np.argsort(u, kind='mergesort')
         ax, ay = _median(u[order[:half]]), _median(v[order[:half]])
@@ -162,23 +176,28 @@ def _fit_line(u, v, band, iterations=6):
     ok, lcu, lcv, ldu, ldv, lrms, lcount = False, 0.0, 0.0, 0.0, 0.0, math.inf, 0
     new_w = np.zeros(n)
     for _ in range(iterations):
-        total = cu = cv = 0.0
+        # weighted moments in one pass, about the first point (well conditioned)
+        total = mu = mv = muu = mvv = muv = 0.0
+        u_ref, v_ref = u[0], v[0]
         for i in range(n):
-            total += w[i]
-            cu += w[i] * u[i]
-            cv += w[i] * v[i]
+            wi = w[i]
+            if wi == 0.0:
+                continue
+            du, dv = u[i] - u_ref, v[i] - v_ref
+            total += wi
+            mu += wi * du
+            mv += wi * dv
+            muu += wi * du * du
+            mvv += wi * dv * dv
+            muv += wi * du * dv
         if total < 3.0:
             return ok, lcu, lcv, ldu, ldv, lrms, lcount
-        cu /= total
-        cv /= total
-        suu = svv = suv = 0.0
-        for i in range(n):
-            if w[i] == 0.0:
-                continue
-            du, dv = u[i] - cu, v[i] - cv
-            suu += w[i] * du * du
-            svv += w[i] * dv * dv
-            suv += w[i] * du * dv
+        mu /= total
+        mv /= total
+        cu, cv = u_ref + mu, v_ref + mv
+        suu = muu - total * mu * mu
+        svv = mvv - total * mv * mv
+        suv = muv - total * mu * mv
         # principal direction of the weighted scatter matrix
         angle = 0.5 * math.atan2(2.0 * suv, suu - svv)
         dx, dy = math.cos(angle), math.sin(angle)
@@ -205,14 +224,14 @@ def _fit_line(u, v, band, iterations=6):
     return ok, lcu, lcv, ldu, ldv, lrms, lcount
 
 
-@njit(cache=True)
+@_jit
 def _v_at(cu, cv, du, dv, u):
     if abs(du) < 1e-12:
         return math.nan
     return cv + (u - cu) * dv / du
 
 
-@njit(cache=True)
+@_jit
 def _u_at_depth(cu, cv, du, dv, depth, fallback):
     """x where a line reaches a depth (levelled frame)."""
     if abs(dv) < 1e-9:
@@ -220,7 +239,7 @@ def _u_at_depth(cu, cv, du, dv, depth, fallback):
     return cu + (-depth - cv) * du / dv
 
 
-@njit(cache=True)
+@_jit
 def _first_run(h, level, band, from_start, max_hole=3):
     """Length of the run of ``|h - level| < band`` at the start (or end) of ``h``;
     holes of up to ``max_hole`` samples (spikes) do not end it."""
@@ -239,7 +258,7 @@ def _first_run(h, level, band, from_start, max_hole=3):
     return last_true + 1
 
 
-@njit(cache=True)
+@_jit
 def _median_filter(d, taps):
     """Median over ``taps`` samples, edges repeated (scipy's mode='nearest')."""
     n = d.size
@@ -271,7 +290,7 @@ def _median_filter(d, taps):
     return out
 
 
-@njit(cache=True)
+@_jit
 def _median5(a, b, c, d, e):
     """Median of five values by a min/max network (no branches on data order)."""
     # drop the minimum of the lower pair-maxima and the maximum of the upper, twice
@@ -293,7 +312,7 @@ def _median5(a, b, c, d, e):
     return min(b, d)
 
 
-@njit(cache=True)
+@_jit
 def _wall_end(inliers, u, from_left, barrier, max_jump_mm=1.5):
     """Index of a wall's root-face corner: the innermost inlier of the wall's
     largest cluster (-1 if none). Clusters (in sensor order) split where x
@@ -332,7 +351,7 @@ def _wall_end(inliers, u, from_left, barrier, max_jump_mm=1.5):
     return best_i
 
 
-@njit(cache=True)
+@_jit
 def _robust_location(values, band):
     """Tukey-biweight location, started at the median."""
     loc = _median(values)
@@ -352,7 +371,7 @@ def _robust_location(values, band):
     return loc
 
 
-@njit(cache=True)
+@_jit
 def _area_below_level(us, hs, level):
     """Integral of ``max(level - h(u), 0) du`` along a polyline, mm^2 (see
     :func:`weld_core.groove.area_below_level_mm2`)."""
@@ -370,7 +389,7 @@ def _area_below_level(us, hs, level):
     return total
 
 
-@njit(cache=True)
+@_jit
 def _groove_area(thickness, angle_deg, gap, face, misalignment):
     """Open area of :class:`weld_core.groove.VGroove` below the lower top, mm^2
     (NaN where VGroove would refuse the values)."""
@@ -402,7 +421,7 @@ def _groove_area(thickness, angle_deg, gap, face, misalignment):
     return abs(s) / 2.0
 
 
-@njit(cache=True)
+@_jit
 def _fail(out, reason, value, n_valid):
     out[:] = math.nan
     out[OUT_REASON] = reason
@@ -411,7 +430,7 @@ def _fail(out, reason, value, n_valid):
     out[OUT_CONF:OUT_KEY] = 0.0
 
 
-@njit(cache=True)
+@_jit
 def extract_into(x, z, p, out):
     """Measure the V-groove of one profile into ``out`` (see the module doc).
 
@@ -607,7 +626,7 @@ def extract_into(x, z, p, out):
         on_r[i] = abs((gu[i] - rcu) * rdv - (-gd[i] - rcv) * rdu) < band and not under
         steady = abs(gd[i] - gdf[i]) < 3.0 * band          # not a spike
         bottom[i] = not on_l[i] and not on_r[i] and steady and gdf[i] > 0.5 * deepest
-    spacing = _median(np.diff(u0))
+    spacing = _median(u0[1:] - u0[:-1])
     kind = KIND_EMPTY
     thickness = root_face = fill_depth = root_offset = math.nan
     conf_thick = conf_face = conf_offset = 0.0
@@ -768,7 +787,7 @@ def extract_into(x, z, p, out):
     out[OUT_CONF] = max(0.0, min(1.0, overall))
 
 
-@njit(cache=True)
+@_jit
 def extract_batch_into(x, z, p, out):
     """:func:`extract_into` for each row of ``x`` and ``z`` (M, N) into ``out`` (M, N_OUT)."""
     for i in range(x.shape[0]):
