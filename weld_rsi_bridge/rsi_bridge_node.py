@@ -199,16 +199,18 @@ class RsiBridgeNode(Node):
 
     # --- loop link callback (its reader thread) ----------------------------------------
 
-    def _stamp(self):
+    def _stamp(self, ipoc: int | None = None):
         """Stamp of a message: IPOC / 1000 s (stamp_from_ipoc) or the node clock."""
         if self._stamp_from_ipoc:
-            return seconds_to_stamp(self.controller.snapshot.ipoc / 1000.0)
+            return seconds_to_stamp((self.server.snapshot.ipoc if ipoc is None else ipoc) / 1000.0)
         return self.get_clock().now().to_msg()
 
     def _publish_pose(self, server: RsiLoopProcess) -> None:
-        frame = server.snapshot.measured_frame
-        if frame is not None:
-            self._pose_pub.publish(frame_to_stamped(frame, self._stamp()))
+        # On the link's reader thread; it can run before __init__ has named the server.
+        snapshot = server.snapshot
+        if snapshot.measured_frame is not None:
+            self._pose_pub.publish(frame_to_stamped(snapshot.measured_frame,
+                                                    self._stamp(snapshot.ipoc)))
 
     # --- ROS side ---------------------------------------------------------------------
 
