@@ -44,6 +44,7 @@ from weld_core.conversions import (ConversionError, msg_to_pose, pointcloud2_to_
                                    pose_to_stamped, stamp_to_seconds)
 from weld_core.errors import WeldError
 from weld_core.frames import Pose
+from weld_core.groove import VGroove
 from weld_core.action_client import ThreadSafeActionClient
 from weld_core.node_runner import run_node
 from weld_core.qos import LATCHED_QOS, SENSOR_QOS, STATE_QOS
@@ -53,7 +54,7 @@ from weld_laser.conversions import profile_to_msg, scan_to_features_msg, seam_pa
 from weld_laser.profile_features import ExtractionParams, extract_profile_features, warm_up
 from weld_laser.seam_scan import (PoseBuffer, PoseInterpolationError, SeamScanError,
                                   TaggedProfile, cross_section_profile, evaluate_scan,
-                                  tag_profile, thin_profiles)
+                                  measured_groove, tag_profile, thin_profiles)
 
 MM = 1e-3
 
@@ -81,6 +82,11 @@ class LaserProfilerNode(Node):
         self._pending: list[tuple] = []
         self._recording: list[TaggedProfile] | None = None
         self._reference: Pose | None = None
+        # the empty groove last measured per joint sequence: the reference of a
+        # later single-pass re-scan, whose fill hides the backing (root offset from
+        # its thickness, or from its area where the walls are too short to fit)
+        self._grooves: dict[int, VGroove] = {}
+        self._scan_groove: VGroove | None = None
         self.last_scan: list[TaggedProfile] = []
         self._last_profile_stamp_s = -math.inf
         self._direction = 1
@@ -237,7 +243,7 @@ class LaserProfilerNode(Node):
             self._pending = keep[-200:]
             if self._params is None:
                 self._params = self._extraction_params()
-            params, reference = self._params, self._reference
+            params, reference, groove = self._params, self._reference, self._scan_groove
             poses = []
             for item in ready:
                 try:
@@ -249,7 +255,7 @@ class LaserProfilerNode(Node):
             if pose is not None and reference is not None and recording:
                 s_in_ref = reference.inverse() @ pose @ self._hand_laser
                 features = extract_profile_features(*cross_section_profile(x, z, s_in_ref),
-                                                    params)
+                                                    params, reference=groove)
                 nominal = features.seam_z_mm if features.valid else _nominal_z(z)
                 tagged = tag_profile(stamp, features, pose, self._hand_laser, nominal, direction,
                                      reference)
@@ -352,6 +358,9 @@ class LaserProfilerNode(Node):
         with self._lock:
             self._recording = []
             self._reference = seam_frame
+            # only a re-scan (single pass) of a joint measured before takes its groove
+            self._scan_groove = (self._grooves.get(goal.joint_sequence) if goal.single_pass
+                                 else None)
         try:
             travelled = 0.0
             for target, direction in legs:
@@ -370,6 +379,7 @@ class LaserProfilerNode(Node):
             with self._lock:
                 self._recording = None
                 self._reference = None
+                self._scan_groove = None
                 self._direction = 1
         self.last_scan = tagged     # for diagnostics and tests
         # start and end from every profile; features and the result's profiles thinned
@@ -377,6 +387,10 @@ class LaserProfilerNode(Node):
                                    self.get_parameter('step_mm').value,
                                    feature_spacing_mm=spacing_mm,
                                    anchor_y_mm=goal.anchor / MM)
+        groove = measured_groove(evaluation)
+        if groove is not None:
+            with self._lock:
+                self._grooves[goal.joint_sequence] = groove
         return seam_frame, thin_profiles(tagged, spacing_mm, seam_frame), evaluation
 
     def _wait_for_profiles_until(self, stamp_s: float, timeout_s: float = 3.0) -> None:

@@ -256,6 +256,29 @@ def _kernel_params(params: ExtractionParams | None, reference: VGroove | None) -
     return v
 
 
+def _finish_area_rows(rows: np.ndarray, reference: VGroove | None) -> None:
+    """Complete the rows measured by open area alone (``KIND_FILLED_AREA``) from the
+    reference groove: root offset = the reference's fill height for the filled area."""
+    if reference is None:
+        return
+    for i in np.flatnonzero(rows[:, pk.OUT_KIND] == pk.KIND_FILLED_AREA):
+        row = rows[i]                    # a view: edited in place
+        filled = max(reference.area_mm2() - row[pk.OUT_AREA], 0.0)
+        try:
+            offset = reference.fill_height_for_area_mm(filled)
+        except GeometryError:        # more metal than the groove holds: flush
+            offset = reference.lower_top_mm()
+        depth = reference.thickness_mm - offset
+        tilt = math.radians(row[pk.OUT_TILT])
+        c, s = math.cos(tilt), math.sin(tilt)
+        u_lv, h_lv = row[pk.OUT_SEAM_X], row[pk.OUT_SEAM_Z] - depth
+        row[pk.OUT_SEAM_X], row[pk.OUT_SEAM_Z] = u_lv * c - h_lv * s, -(u_lv * s + h_lv * c)
+        row[pk.OUT_OFFSET] = offset
+        row[pk.OUT_FILL] = row[pk.OUT_BEVEL] = depth
+        row[pk.OUT_FC + 6] = row[pk.OUT_CONF]           # root offset
+        row[pk.OUT_FC + 4] = 0.5 * row[pk.OUT_CONF]     # seam: the open area's centroid
+
+
 def _from_row(row: np.ndarray, params: ExtractionParams) -> ProfileFeatures:
     """The dataclass of one kernel result row."""
     values = row.tolist()
@@ -266,7 +289,7 @@ def _from_row(row: np.ndarray, params: ExtractionParams) -> ProfileFeatures:
                                reason=_REASONS[reason](values[pk.OUT_REASON_VALUE], params))
     fc = FeatureConfidence(*values[pk.OUT_FC:pk.OUT_FC + 7])
     return ProfileFeatures(
-        valid=True, kind='filled' if values[pk.OUT_KIND] == pk.KIND_FILLED else 'empty',
+        valid=True, kind='empty' if values[pk.OUT_KIND] == pk.KIND_EMPTY else 'filled',
         feature_confidence=fc, key_points_mm=row[pk.OUT_KEY:pk.OUT_KEY + 12].reshape(6, 2),
         points_used=points, **{name: values[i] for name, i in _COLUMNS.items()})
 
@@ -301,9 +324,10 @@ def extract_profile_features(x_mm: np.ndarray, z_mm: np.ndarray,
         ProfileInputError: x and z are not equal-length 1-D arrays.
     """
     x, z = _as_profiles(x_mm, z_mm, 1)
-    row = np.empty(pk.N_OUT)
-    pk.extract_into(x, z, _kernel_params(params, reference), row)
-    return _from_row(row, params or _DEFAULT_PARAMS)
+    rows = np.empty((1, pk.N_OUT))
+    pk.extract_into(x, z, _kernel_params(params, reference), rows[0])
+    _finish_area_rows(rows, reference)
+    return _from_row(rows[0], params or _DEFAULT_PARAMS)
 
 
 @dataclass(frozen=True)
@@ -363,6 +387,7 @@ def extract_profile_batch(x_mm: np.ndarray, z_mm: np.ndarray,
     x, z = _as_profiles(x_mm, z_mm, 2)
     rows = np.empty((x.shape[0], pk.N_OUT))
     pk.extract_batch_into(x, z, _kernel_params(params, reference), rows)
+    _finish_area_rows(rows, reference)
     return ProfileBatch(rows, params or _DEFAULT_PARAMS)
 
 

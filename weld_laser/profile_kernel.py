@@ -36,6 +36,10 @@ OUT_KEY = 24
 N_OUT = 36
 
 KIND_EMPTY, KIND_FILLED = 0.0, 1.0
+#: A partly filled groove measured by its open area alone (walls too short or the
+#: fill uneven): with a reference groove only; the root offset is the reference's
+#: fill height for the filled area.
+KIND_FILLED_AREA = 2.0
 
 #: Compiled with numpy's error model (a division by zero gives inf/NaN, which the
 #: checks reject, instead of raising) and the fast-math flags that keep NaN and
@@ -431,6 +435,47 @@ def _fail(out, reason, value, n_valid):
 
 
 @_jit
+def _fail_or_fill(out, reason, value, n_valid, p, ul, d, run_l, run_r, top_l, misalignment,
+                  c, s, conf_tilt):
+    """After the top surfaces were found: with a reference groove (a re-scan of
+    the fill), a profile whose groove shape cannot be measured is measured by its
+    open area below the lower top surface between the two top surfaces (the
+    walls of a nearly full groove are too short to fit, a layer in progress is
+    uneven); without one, the profile is invalid for ``reason``."""
+    if not math.isfinite(p[P_REF_THICK]):
+        _fail(out, reason, value, n_valid)
+        return
+    n = ul.size
+    lower_top_depth = max(0.0, -misalignment)
+    lo, hi = run_l - 1, n - run_r + 1
+    area = _area_below_level(ul[lo:hi], -d[lo:hi], -lower_top_depth)
+    # the open area's centroid across the line: the seam middle (else the middle
+    # between the top surfaces)
+    su = sw = 0.0
+    for i in range(lo, hi - 1):
+        depth = 0.5 * (d[i] + d[i + 1]) - lower_top_depth
+        if depth > 0.0:
+            w = depth * (ul[i + 1] - ul[i])
+            sw += w
+            su += w * 0.5 * (ul[i] + ul[i + 1])
+    u_mid = su / sw if sw > 0.5 else 0.5 * (ul[lo] + ul[hi - 1])
+    out[:] = math.nan
+    out[OUT_REASON] = 0.0
+    out[OUT_REASON_VALUE] = reason          # why the shape was not measured
+    out[OUT_KIND] = KIND_FILLED_AREA
+    out[OUT_POINTS] = n_valid
+    out[OUT_AREA] = area
+    out[OUT_MISALIGN] = misalignment
+    out[OUT_TILT] = math.degrees(math.atan2(s, c))
+    out[OUT_FC:OUT_KEY] = 0.0
+    out[OUT_FC + 5] = conf_tilt
+    # the fill level and the seam point follow from the reference in the wrapper
+    out[OUT_SEAM_X] = u_mid          # levelled frame until then
+    out[OUT_SEAM_Z] = top_l
+    out[OUT_CONF] = 0.8 * conf_tilt
+
+
+@_jit
 def extract_into(x, z, p, out):
     """Measure the V-groove of one profile into ``out`` (see the module doc).
 
@@ -558,13 +603,15 @@ def extract_into(x, z, p, out):
                     g0, g1, best_w = start, i, width
             start = -1
     if g0 < 0:
-        _fail(out, REASON_FLAT, p[P_MIN_DEPTH], n_valid)
+        _fail_or_fill(out, REASON_FLAT, p[P_MIN_DEPTH],
+                      n_valid, p, ul, d, run_l, run_r, top_l, misalignment, c, s, conf_tilt)
         return
     if g0 < run_l // 2 or g1 > n - run_r // 2:
         _fail(out, REASON_AT_END, 0.0, n_valid)
         return
     if best_w < 1.0:
-        _fail(out, REASON_NARROW, best_w, n_valid)
+        _fail_or_fill(out, REASON_NARROW, best_w,
+                      n_valid, p, ul, d, run_l, run_r, top_l, misalignment, c, s, conf_tilt)
         return
 
     # --- 3. bevel walls ---------------------------------------------------------------
@@ -582,18 +629,21 @@ def extract_into(x, z, p, out):
             sel = gu > mid
         sel &= (gdf > 0.15 * deepest) & (gdf < 0.85 * deepest)
         if sel.sum() < 10:
-            _fail(out, REASON_WALL_FEW, 0.0, n_valid)
+            _fail_or_fill(out, REASON_WALL_FEW, 0.0,
+                      n_valid, p, ul, d, run_l, run_r, top_l, misalignment, c, s, conf_tilt)
             return
         okw, cu, cv, du, dv, rms, count = _fit_line(gu[sel], neg_gd[sel], band)
         if not okw or count < 8:
-            _fail(out, REASON_WALL_FIT, 0.0, n_valid)
+            _fail_or_fill(out, REASON_WALL_FIT, 0.0,
+                      n_valid, p, ul, d, run_l, run_r, top_l, misalignment, c, s, conf_tilt)
             return
         walls[side, 0], walls[side, 1], walls[side, 2] = cu, cv, du
         walls[side, 3], walls[side, 4], walls[side, 5] = dv, rms, count
     lcu, lcv, ldu, ldv = walls[0, 0], walls[0, 1], walls[0, 2], walls[0, 3]
     rcu, rcv, rdu, rdv = walls[1, 0], walls[1, 1], walls[1, 2], walls[1, 3]
     if ldv >= 0 or rdv <= 0:
-        _fail(out, REASON_NOT_V, 0.0, n_valid)
+        _fail_or_fill(out, REASON_NOT_V, 0.0,
+                      n_valid, p, ul, d, run_l, run_r, top_l, misalignment, c, s, conf_tilt)
         return
     # half-angles of each wall from the normal of the top surface (levelled frame)
     angle = math.degrees(math.atan2(abs(ldu), abs(ldv))) + \
@@ -601,7 +651,8 @@ def extract_into(x, z, p, out):
     lo = p[P_MIN_ANGLE] - p[P_ANGLE_MARGIN]
     hi = p[P_MAX_ANGLE] + p[P_ANGLE_MARGIN]
     if not lo <= angle <= hi:
-        _fail(out, REASON_ANGLE, angle, n_valid)
+        _fail_or_fill(out, REASON_ANGLE, angle,
+                      n_valid, p, ul, d, run_l, run_r, top_l, misalignment, c, s, conf_tilt)
         return
     conf_angle = min(min(1.0, walls[0, 5] / 30.0) * _quality(walls[0, 4], noise),
                      min(1.0, walls[1, 5] / 30.0) * _quality(walls[1, 4], noise))
@@ -609,7 +660,8 @@ def extract_into(x, z, p, out):
     # --- 4. bottom: backing (empty groove), fill surface, or the walls meet -------
     det = ldu * (-rdv) - (-rdu) * ldv
     if abs(det) < 1e-9:
-        _fail(out, REASON_PARALLEL_WALLS, 0.0, n_valid)
+        _fail_or_fill(out, REASON_PARALLEL_WALLS, 0.0,
+                      n_valid, p, ul, d, run_l, run_r, top_l, misalignment, c, s, conf_tilt)
         return
     bx, by = rcu - lcu, rcv - lcv
     t_l = (bx * (-rdv) - (-rdu) * by) / det
@@ -640,7 +692,8 @@ def extract_into(x, z, p, out):
         i_l = _wall_end(on_l, gu, True, bottom)
         i_r = _wall_end(on_r, gu, False, bottom)
     if i_l < 0 or i_r < 0 or (gu[i_l] >= gu[i_r] + 2.0 * spacing and math.isfinite(floor)):
-        _fail(out, REASON_NO_CORNERS, 0.0, n_valid)
+        _fail_or_fill(out, REASON_NO_CORNERS, 0.0,
+                      n_valid, p, ul, d, run_l, run_r, top_l, misalignment, c, s, conf_tilt)
         return
     # a dropout next to a corner leaves it uncertain by the dropout width
     next_l = gu[min(i_l + 1, m_g - 1)] - gu[i_l]
@@ -688,7 +741,8 @@ def extract_into(x, z, p, out):
         if floor - bevel > p[P_MIN_STEP]:
             gap = x_cr - x_cl
             if gap > p[P_MAX_GAP]:
-                _fail(out, REASON_GAP_WIDE, gap, n_valid)
+                _fail_or_fill(out, REASON_GAP_WIDE, gap,
+                      n_valid, p, ul, d, run_l, run_r, top_l, misalignment, c, s, conf_tilt)
                 return
             conf_gap = conf_angle * corner_conf
             n_on, sum_on = 0, 0.0
@@ -731,7 +785,8 @@ def extract_into(x, z, p, out):
                 root_offset = p[P_REF_THICK] - fill_depth
                 conf_offset = conf_seam
     if not 0.0 < bevel < p[P_MAX_THICK] + 5.0:
-        _fail(out, REASON_BEVEL, bevel, n_valid)
+        _fail_or_fill(out, REASON_BEVEL, bevel,
+                      n_valid, p, ul, d, run_l, run_r, top_l, misalignment, c, s, conf_tilt)
         return
     if math.isfinite(thickness) and not (
             p[P_MIN_THICK] - 2.0 <= thickness <= p[P_MAX_THICK] + 2.0):

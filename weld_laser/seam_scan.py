@@ -26,8 +26,9 @@ import numpy as np
 from scipy.ndimage import median_filter
 from scipy.spatial.transform import Rotation, Slerp
 
-from weld_core.errors import WeldError
+from weld_core.errors import GeometryError, WeldError
 from weld_core.frames import Pose
+from weld_core.groove import VGroove
 from weld_laser.profile_features import ProfileFeatures
 
 #: Features aggregated along the seam: name -> ProfileFeatures attribute.
@@ -510,6 +511,25 @@ def evaluate_scan(profiles: Sequence[TaggedProfile], reference: Pose,
         start_detected=start_found, end_detected=end_found, seam_path_mm=seam[keep],
         top_tilt_about_y_deg=float(tilts[tilt_keep].mean()) if tilt_keep.any() else math.nan,
         confidence=confidence, profiles_used=len(inside))
+
+
+def measured_groove(result: SeamScanResult, min_samples: int = 5) -> VGroove | None:
+    """The empty groove a scan measured (the reference of later re-scans of the fill).
+
+    Returns:
+        The groove from the aggregated thickness, angle, gap and root face, or
+        None when the scan did not see the backing in ``min_samples`` profiles
+        (a filled or zero-gap groove) or the values make no groove.
+    """
+    f = result.features
+    need = ('thickness', 'groove_angle', 'root_gap', 'root_face')
+    if any(f[k].samples < min_samples or not math.isfinite(f[k].value) for k in need):
+        return None
+    try:
+        return VGroove(f['thickness'].value, f['groove_angle'].value,
+                       max(f['root_gap'].value, 0.0), max(f['root_face'].value, 0.0))
+    except GeometryError:
+        return None
 
 
 def scan_waypoints(seam_frame: Pose, scan_length_mm: float, standoff_pose: Pose,
