@@ -25,7 +25,10 @@ nodes:
       rsi_config: $(config)/rsi/sim/RSI_EthernetConfig_relative.xml
       correction_mode: relative
       max_offset_deg: 180.0       # the torch turns more than 90 deg from the start pose
-      max_real_time_factor: 6.0   # the profiler pipeline keeps up to about 6-10x
+      # 3x: at the 6x the RSI pair now reaches under load, the wall-clock latency of the
+      # scan's start (transfer switch-on, action hand-offs) cost the measuring scan ~9 mm
+      # of the seam start and the e2e job its fill (seen at load 15-20); at 3x it passes.
+      max_real_time_factor: 3.0
       clock_every_n_cycles: 5     # /clock every 20 ms of sim time
       pose_every_n_cycles: 5      # /sim/tcp_pose_true every 20 ms
       joints_every_n_cycles: 5    # AIPos (IK) every 20 ms: nothing here reads it, RIst is exact
