@@ -31,7 +31,7 @@ test: setup
 bags: setup
 	$(VENV)/bin/weld regress record
 
-setup: $(STAMPS)/requirements $(STAMPS)/interfaces $(STAMPS)/package
+setup: $(STAMPS)/requirements $(STAMPS)/interfaces $(STAMPS)/package $(STAMPS)/kernels
 
 interfaces: $(STAMPS)/interfaces
 
@@ -51,6 +51,13 @@ $(STAMPS)/interfaces: $(STAMPS)/requirements $(INTERFACE_SOURCES)
 $(STAMPS)/package: $(STAMPS)/requirements $(PACKAGE_SOURCES)
 	$(PY) -m pip install --no-input --no-deps --no-build-isolation \
 	    --config-settings editable_mode=compat -e .
+	@touch $@
+
+# The laser extraction is a numba kernel cached in weld_laser/__pycache__: compile
+# it here, once, so that no node pays the compile (minutes on a loaded 2-core
+# machine) at its start. A changed kernel recompiles here (or at its first use).
+$(STAMPS)/kernels: $(STAMPS)/package weld_laser/profile_kernel.py weld_laser/profile_features.py
+	$(PY) -c "from weld_laser.profile_features import warm_up; warm_up()"
 	@touch $@
 
 # A ROS-style colcon build of both packages into build/ install/ log/ (for
