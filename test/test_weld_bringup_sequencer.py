@@ -39,6 +39,7 @@ class FakeCell(Node):
         self.arc_calls: list[bool] = []
         self.plans: list[PlanSchedule.Request] = []
         self.scan_anchors: list[float] = []
+        self.localize_calls = 0
         self.fault_time = None
         group = ReentrantCallbackGroup()
         self.create_service(Localize, '/localization/localize', self.localize, callback_group=group)
@@ -63,8 +64,14 @@ class FakeCell(Node):
             response.success = False
             response.message = 'no marker in view'
             return response
+        self.localize_calls += 1
+        if 'first_frame_lost' in self.faults and self.localize_calls == 1:
+            response.success = False
+            response.message = 'no image on /camera/image_raw within 15 s'
+            return response
         response.success = True
-        for sequence, y in ((1, 0.0), (2, 0.2)):
+        numbers = (1, 3) if 'joint_2_unseen' in self.faults else (1, 2)
+        for sequence, y in zip(numbers, (0.0, 0.2)):
             joint = JointLocation(sequence_number=sequence, marker_type='qr')
             joint.pose = pose_to_msg(Pose.from_kuka(350.0, y * 1000.0, -20.0, 0, 0, 0))
             response.joints.append(joint)
@@ -240,6 +247,16 @@ def test_joint_fault_goes_on_with_the_next_joint(ros_context):
     result, cell, _ = run_job(ros_context, {'no_groove_touch'})
     assert not result.success
     assert 'failed: joint(s) 1, 2' in result.message
+
+
+def test_a_lost_frame_is_retried_and_a_missing_joint_number_reported(ros_context):
+    result, cell, statuses = run_job(ros_context, {'first_frame_lost', 'joint_2_unseen'})
+    assert result.success, result.message
+    assert cell.localize_calls == 2                 # the capture's second attempt found both
+    assert result.joints_completed == 2
+    warning = ('localisation found joints [1, 3], none numbered [2] (capture 1 (attempt 1): '
+               'no image on /camera/image_raw within 15 s)')
+    assert warning in statuses[-1].errors
 
 
 def test_rsi_link_lost_mid_pass_takes_the_arc_off_and_ends_the_job(ros_context):

@@ -102,6 +102,9 @@ class Sequencer(Node):
             description='WPS YAML for the planner (empty: the planner default).'))
         self.declare_parameter('continue_on_joint_fault', True, ParameterDescriptor(
             description='Go on with the next joint when one fails before welding.'))
+        self.declare_parameter('capture_attempts', 2, ParameterDescriptor(
+            description='Localisation tries per capture pose before the view is given up.',
+            integer_range=[IntegerRange(from_value=1, to_value=5, step=1)]))
         self.declare_parameter('max_joints', 20, ParameterDescriptor(
             description='Most joints one job welds.',
             integer_range=[IntegerRange(from_value=1, to_value=100, step=1)]))
@@ -323,11 +326,17 @@ class Sequencer(Node):
                              joint_sequence=0, pass_index=0, pass_count=0, progress=0.0)
             self._move_to(capture, settings, state=JobState.LOCALIZING)
             wait_s = self.get_parameter('localize_timeout_s').value
-            response = self._call(self._localize, Localize.Request(timeout=wait_s), 'localize',
-                                  JobState.LOCALIZING,
-                                  timeout_s=wait_s + self.get_parameter('service_timeout_s').value)
+            # a frame lost or late (a loaded camera host) is worth another try; a view
+            # that shows no marker says so again and costs one more frame
+            for attempt in range(1, self.get_parameter('capture_attempts').value + 1):
+                response = self._call(self._localize, Localize.Request(timeout=wait_s),
+                                      'localize', JobState.LOCALIZING,
+                                      timeout_s=wait_s +
+                                      self.get_parameter('service_timeout_s').value)
+                if response.success:
+                    break
+                messages.append(f'capture {number} (attempt {attempt}): {response.message}')
             if not response.success:
-                messages.append(f'capture {number}: {response.message}')
                 continue
             for joint in response.joints:
                 known = found.get(joint.sequence_number)
@@ -344,7 +353,16 @@ class Sequencer(Node):
         if not found:
             detail = '; '.join(messages) or 'no marker found'
             raise JobError(JobState.LOCALIZING, f'no joint in view ({detail})')
-        return [found[key] for key in sorted(found)]
+        sequence = sorted(found)
+        skipped = sorted(set(range(1, sequence[-1] + 1)) - set(sequence))
+        if skipped or messages:
+            # the job welds what it found; a missing number is the operator's to check
+            warning = (f'localisation found joints {sequence}'
+                       + (f', none numbered {skipped}' if skipped else '')
+                       + (f' ({"; ".join(messages)})' if messages else ''))
+            self.get_logger().warn(warning)
+            self._errors.append(warning)
+        return [found[key] for key in sequence]
 
     def _publish_record(self, record: JointResult) -> None:
         record.header.stamp = self.get_clock().now().to_msg()
