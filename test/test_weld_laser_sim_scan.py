@@ -46,8 +46,12 @@ def _graph(tmp_path, start: Pose) -> str:
              'parameters': {'use_sim_time': False, 'fast_mode': True, 'rsi_config': RSI_CONFIG,
                             'correction_mode': 'relative',
                             'start_pose': [float(v) for v in start.to_kuka()]}},
+            # as in config/graphs/sim.yaml: the bridge stamps from the IPOC (the sim time
+            # of the cycle); on the node clock it stamped with the last /clock received,
+            # which lags the sim under load (fast mode: 20 ms late is 2.4 mm at 20 mm/s)
             {'name': 'rsi_bridge', 'executable': 'rsi_bridge', 'required': True,
-             'parameters': {'rsi_config': RSI_CONFIG, 'correction_mode': 'relative'}},
+             'parameters': {'rsi_config': RSI_CONFIG, 'correction_mode': 'relative',
+                            'use_sim_time': False, 'stamp_from_ipoc': True}},
             {'name': 'sim_profiler', 'executable': 'sim_profiler', 'required': True},
             {'name': 'laser_profiler', 'executable': 'laser_profiler', 'required': True,
              'parameters': {'hand_laser_file': HAND_LASER_FILE}},
@@ -112,7 +116,9 @@ def test_scan_seam_on_the_simulated_cell(tmp_path, ros_domain_id):
         assert f.length * 1e3 == pytest.approx(g.length_mm, abs=3.0)
         inv = joint.seam_pose.inverse()
         # the nominal hand-laser calibration is off by ~0.3 mm / 0.1 deg
-        assert np.abs(inv.transform_points(msg_to_point(f.start_point))[0]).max() < 3.0
-        assert np.abs(inv.transform_points(msg_to_point(f.end_point))[0]
-                      - [0.0, g.length_mm, 0.0]).max() < 3.0
+        start_err = inv.transform_points(msg_to_point(f.start_point))[0]
+        end_err = inv.transform_points(msg_to_point(f.end_point))[0] - [0.0, g.length_mm, 0.0]
+        print(joint.name, 'start error', np.round(start_err, 2), 'end error', np.round(end_err, 2))
+        assert np.abs(start_err).max() < 3.0
+        assert np.abs(end_err).max() < 3.0
         assert f.thickness.samples > 50      # fast mode: the count depends on the load
