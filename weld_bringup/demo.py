@@ -276,7 +276,8 @@ def format_summary(facts: dict) -> str:
                 if facts.get('wall_time_s') else '')]
     for joint in facts['joints']:
         errors = joint['errors_vs_truth'].get('features', {})
-        text = ', '.join(f'{key.split("_")[0]} {value["error"]:+.2f}'
+        # 'root_gap_mm' -> 'root gap mm': the unit stays, two 'root' features stay apart
+        text = ', '.join(f'{key.replace("_", " ")} {value["error"]:+.3f}'
                          for key, value in errors.items())
         fill = joint.get('fill')
         fill_text = (f'; fill {100 * fill["fill_fraction"]:.0f} % of the groove '
