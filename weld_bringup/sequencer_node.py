@@ -480,10 +480,9 @@ class Sequencer(Node):
                  settings: JobSettings, rescan: bool = False):
         origin = translate_in_frame(seam_frame, seam_frame,
                                     np.array([0.0, -settings.overscan_mm, 0.0]))
-        # the first scan measures the groove both ways (IQR per direction); a re-scan
-        # only measures the fill, one way
-        # the ends bound every pass: the measuring scan must see both (a re-scan
-        # measures the fill, whose beads may hide the ends)
+        # the first scan measures the groove both ways (IQR per direction) and must see
+        # both ends, which bound every pass; a re-scan measures only the fill, one way,
+        # and its beads may hide the ends
         scan = self._scan_seam(sequence, origin, length_mm + 2.0 * settings.overscan_mm,
                                settings.scan_speed_mm_s, settings,
                                're-scan' if rescan else 'measuring scan', single_pass=rescan,
