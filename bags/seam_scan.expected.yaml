@@ -15,8 +15,8 @@ inputs:
     single_pass: false
   parameters: {}
 tolerances: {features.*_mm.value: 0.05, features.*_deg.value: 0.2, features.*.spread: 0.05, features.groove_angle_deg.spread: 0.2,
-  features.*.samples: 6, features.length_mm: 0.5, features.start_point_mm.*: 0.5, features.end_point_mm.*: 0.5,
-  features.top_tilt_deg: 0.1, features.confidence: 0.05, profiles: 6, stalls: 1000000000.0}
+  features.*.samples: 15, features.length_mm: 0.5, features.start_point_mm.*: 0.5, features.end_point_mm.*: 0.5,
+  features.top_tilt_deg: 0.1, features.confidence: 0.05, profiles: 15, stalls: 1000000000.0}
 expected:
   success: true
   message: 80 profiles on the specimen, length 120.5 mm (start found, end found)
