@@ -7,6 +7,7 @@ import sys
 import time
 
 import pytest
+import yaml
 from rosbags.rosbag2 import Reader
 
 from conftest import child_env
@@ -40,7 +41,14 @@ def test_sigkill_mid_job_leaves_a_readable_bag(tmp_path):
             if 'TOUCH_SENSING' in line or time.monotonic() > deadline:
                 break
         assert any('TOUCH_SENSING' in line for line in seen), ''.join(seen[-20:])
-        time.sleep(3.0)  # mid-job: at least one flush of the bag after this point
+        # mid-job, once the bag has a finished file (a split, every 10 s): what rosbags
+        # reads of a bag whose last file was cut
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not any(
+                (yaml.safe_load(path.read_text()) or {}).get('rosbag2_bagfile_information', {})
+                .get('message_count', 0) > 0 for path in runs.glob('*/bag/metadata.yaml')):
+            time.sleep(0.5)
+        time.sleep(1.5)  # and at least one flush of the open file after this point
         demo.send_signal(signal.SIGKILL)
         demo.wait(timeout=10)
     finally:

@@ -142,8 +142,14 @@ def test_nodes_in_process_fast_mode(ros_context):
         # Each correction is applied exactly once.
         for dx in (0.001, 0.0005):
             client.correction.publish(PoseCorrection(translation=Vector3(x=dx, y=0.0, z=-0.0002)))
-        time.sleep(1.0)
-        assert np.allclose(sim.robot.position_mm - before, [1.5, 0.0, -0.4], atol=1e-4)
+        # applied at correction_rate_mm_s: wait for it to settle (a loaded machine is slow)
+        expected = np.array([1.5, 0.0, -0.4])
+        deadline = time.monotonic() + 20.0
+        while (time.monotonic() < deadline
+               and not np.allclose(sim.robot.position_mm - before, expected, atol=1e-4)):
+            time.sleep(0.1)
+        time.sleep(0.5)          # and nothing more arrives: each correction applied once
+        assert np.allclose(sim.robot.position_mm - before, expected, atol=1e-4)
         assert client.state.correction_translation.x == pytest.approx(0.0015, abs=1e-9)
 
         # Cancel decelerates to a stop short of the target.
