@@ -299,7 +299,7 @@ def _edges(bevel_mm: np.ndarray, plateau_mm: float, step_mm: float,
            thickness_mm: np.ndarray | None = None,
            tolerance_mm: float = 1.0, y_mm: np.ndarray | None = None,
            anchor_y_mm: float = 0.0,
-           min_split_mm: float = 5.0) -> tuple[int | None, int | None]:
+           min_split_mm: float = 10.0) -> tuple[int | None, int | None]:
     """Indices of the first and last full profile of the specimen in a bevel sequence.
 
     A profile is on the specimen when its bevel height (and its thickness,
@@ -309,7 +309,7 @@ def _edges(bevel_mm: np.ndarray, plateau_mm: float, step_mm: float,
     an oblique laser plane at an end face (which see the table through the
     gap, or lose part of a wall) are thus not counted as full ones. Where the
     scan crosses several specimens (joints laid in line), the full profiles
-    fall into runs split by such steps over more than ``min_split_mm``; the
+    fall into runs split where stepped-down profiles span ``min_split_mm``; the
     specimen is the run nearest ``anchor_y_mm`` (positions ``y_mm``, sorted;
     default: the profile index).
     """
@@ -325,14 +325,17 @@ def _edges(bevel_mm: np.ndarray, plateau_mm: float, step_mm: float,
     if not on.any():
         return None, None
     full = np.flatnonzero(on)
-    stepped_down = np.cumsum(f < plateau_mm - step_mm)
-    # consecutive full profiles with a step-down between them belong to two specimens
+    low = f < plateau_mm - step_mm
     y = np.arange(bevel_mm.size, dtype=float) if y_mm is None else np.asarray(y_mm, float)
-    # ... and more than min_split_mm apart: a few lost or spattered profiles inside
-    # one specimen do not split it
-    breaks = np.flatnonzero((stepped_down[full[1:]] - stepped_down[full[:-1]] > 0)
-                            & (y[full[1:]] - y[full[:-1]] > min_split_mm))
-    runs = np.split(full, breaks + 1)
+    # two specimens where, between consecutive full profiles, stepped-down profiles
+    # span at least min_split_mm: lost profiles (none seen) or a short stretch of
+    # spattered ones inside one specimen must not split it
+    breaks = []
+    for n, (a, b) in enumerate(zip(full[:-1], full[1:])):
+        lows = np.flatnonzero(low[a + 1:b]) + a + 1
+        if lows.size and y[lows[-1]] - y[lows[0]] >= min_split_mm:
+            breaks.append(n)
+    runs = np.split(full, np.asarray(breaks, dtype=int) + 1)
     run = min(runs, key=lambda r: max(y[r[0]] - anchor_y_mm, anchor_y_mm - y[r[-1]], 0.0))
     first, last = int(run[0]), int(run[-1])
     start = first if first > 0 and f[:first].min() < plateau_mm - step_mm else None
