@@ -299,7 +299,7 @@ def _edges(bevel_mm: np.ndarray, plateau_mm: float, step_mm: float,
            thickness_mm: np.ndarray | None = None,
            tolerance_mm: float = 1.0, y_mm: np.ndarray | None = None,
            anchor_y_mm: float = 0.0,
-           min_split_mm: float = 10.0) -> tuple[int | None, int | None]:
+           min_split_mm: float = 25.0) -> tuple[int | None, int | None]:
     """Indices of the first and last full profile of the specimen in a bevel sequence.
 
     A profile is on the specimen when its bevel height (and its thickness,
