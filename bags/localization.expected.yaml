@@ -35,6 +35,6 @@ recorded:
     - sequence: 1
       position_mm: [357.9686, 88.4153, -22.1702]
       kuka_abc_deg: [3.6545, 1.5282, -0.9563]
-  date: 2026-12-13 15:05 UTC
-  commit: ''
+  date: 2026-12-13 17:53 UTC
+  commit: 2c01554
   command: weld regress record --only localization

@@ -19,34 +19,34 @@ tolerances: {features.*_mm.value: 0.05, features.*_deg.value: 0.2, features.*.sp
   features.top_tilt_deg: 0.1, features.confidence: 0.05, profiles: 15, stalls: 1000000000.0}
 expected:
   success: true
-  message: 80 profiles on the specimen, length 120.5 mm (start found, end found)
-  profiles: 109
+  message: 150 profiles on the specimen, length 119.5 mm (start found, end found)
+  profiles: 187
   moves: 3
   stalls: 0
   features:
-    thickness_mm: {value: 8.5003, spread: 0.0054, samples: 76}
-    groove_angle_deg: {value: 69.99, spread: 0.0558, samples: 80}
-    root_gap_mm: {value: 1.474, spread: 0.0, samples: 77}
-    root_face_mm: {value: 1.4817, spread: 0.006, samples: 79}
-    length_mm: 120.5034
-    start_point_mm: [352.3287, 60.1493, -30.2712]
-    end_point_mm: [348.0689, 180.559, -32.3736]
-    top_tilt_deg: -0.0878
+    thickness_mm: {value: 8.4993, spread: 0.0046, samples: 148}
+    groove_angle_deg: {value: 70.0008, spread: 0.064, samples: 150}
+    root_gap_mm: {value: 1.474, spread: 0.0, samples: 147}
+    root_face_mm: {value: 1.4812, spread: 0.0056, samples: 145}
+    length_mm: 119.5031
+    start_point_mm: [352.3251, 60.2493, -30.2723]
+    end_point_mm: [348.1007, 179.6595, -32.3572]
+    top_tilt_deg: -0.0871
     confidence: 1.0
 recorded:
   live_result:
-    message: 62 profiles on the specimen, length 121.0 mm (start found, end found)
+    message: 150 profiles on the specimen, length 119.5 mm (start found, end found)
     features:
-      thickness_mm: {value: 8.4995, spread: 0.0052, samples: 62}
-      groove_angle_deg: {value: 69.9815, spread: 0.0655, samples: 62}
-      root_gap_mm: {value: 1.474, spread: 0.0, samples: 60}
-      root_face_mm: {value: 1.4807, spread: 0.0062, samples: 61}
-      length_mm: 121.0032
-      start_point_mm: [352.3287, 60.1495, -30.2705]
-      end_point_mm: [348.0513, 181.0587, -32.3821]
-      top_tilt_deg: -0.0879
+      thickness_mm: {value: 8.4993, spread: 0.0046, samples: 148}
+      groove_angle_deg: {value: 70.0008, spread: 0.064, samples: 150}
+      root_gap_mm: {value: 1.474, spread: 0.0, samples: 147}
+      root_face_mm: {value: 1.4812, spread: 0.0056, samples: 145}
+      length_mm: 119.5031
+      start_point_mm: [352.3251, 60.2493, -30.2723]
+      end_point_mm: [348.1007, 179.6595, -32.3572]
+      top_tilt_deg: -0.0871
       confidence: 1.0
   truth: {thickness_mm: 8.5, groove_angle_deg: 70.0, root_gap_mm: 1.5, root_face_mm: 1.5, length_mm: 120.0}
-  date: 2026-12-13 15:01 UTC
-  commit: ''
+  date: 2026-12-13 17:52 UTC
+  commit: 2c01554
   command: weld regress record --only seam_scan

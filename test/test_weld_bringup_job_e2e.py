@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 import yaml
 
-from weld_bringup.bag import bag_info
+from weld_bringup.bag import bag_info, read_bag
 from weld_bringup.demo import CONFIG_DIR, DemoOptions, run_job
 from weld_scheduler.wps import load_procedure
 from weld_sim.scene import load_scene
@@ -48,22 +48,29 @@ def test_every_pass_welded_and_the_groove_filled(short_job):
     assert joint['passes_completed'] == joint['passes_planned'] >= 3
     schedule = yaml.safe_load((run_dir / 'joint_1' / 'schedule.yaml').read_text())
     assert len(schedule['passes']) == joint['passes_planned']
-    # The groove is full (the simulation's truth): more metal than the open
-    # groove, the fill at the seam middle at least at the top surface, and its
-    # excess weld metal within ISO 5817 (imperfection 1.9, butt welds: level C
-    # h <= 1 mm + 0.15 b, level B 1 mm + 0.1 b; b the weld width, here the groove's
-    # top width, which is smaller). Level C, not B, while the re-scan after the
-    # root pass fails and the job welds on with the first plan (2.1 mm measured
-    # against the procedure's 1 mm; issue 5).
+    # The job closed its loop: the re-scans after the first passes measured the
+    # fill and the planner planned the rest again (one schedule per plan).
+    plans = sum(1 for _ in read_bag(run_dir / 'bag', topics=['/planner/schedule']))
+    assert plans >= 2, f'{plans} schedule(s): no re-plan after a re-scan'
+    # The groove is full (the simulation's truth): no cross-section of the welded
+    # stretch under-filled (the median section holds at least the open groove), and
+    # the excess weld metal within ISO 5817 (imperfection 1.9, butt welds: level C
+    # h <= 1 mm + 0.15 b, level B 1 mm + 0.1 b, at most 5 mm; b the weld width, here
+    # the groove's top width, which is smaller). Level C, not B: on this thin joint
+    # the paper's procedure cannot cap closer than its nominal beads (two cap beads
+    # of 14.5 mm^2, no travel-speed trim inside its limits, over ~20 mm^2 left open):
+    # 2.3 mm measured with every re-plan working, against the procedure's 1 mm.
     fill = joint['fill']
     reinforcement_mm = load_procedure(CONFIG_DIR / 'wps' / 'paper_table_3_8.yaml').reinforcement_mm
     weld_width_mm = load_scene(CONFIG_DIR / 'scenes' / 'short_joint.yaml').joint(1).groove \
         .top_width_mm()
+    level_c_mm = min(1.0 + 0.15 * weld_width_mm, 5.0)
     excess_mm = fill['fill_height_mm'] - fill['thickness_mm']
     print(f"excess weld metal {excess_mm:.2f} mm (procedure's target {reinforcement_mm} mm, "
-          f"level C limit {1.0 + 0.15 * weld_width_mm:.2f} mm)")
-    assert fill['deposited_area_mm2'] >= fill['groove_area_mm2']
-    assert 0.0 <= excess_mm <= min(1.0 + 0.15 * weld_width_mm, 7.0)
+          f"level C limit {level_c_mm:.2f} mm), {plans} plans, "
+          f"{fill['fill_fraction_welded']:.2f} of the groove where welded")
+    assert fill['fill_fraction_welded'] >= 1.0
+    assert 0.0 <= excess_mm <= level_c_mm
 
 
 def test_measured_groove_close_to_the_truth(short_job):

@@ -111,11 +111,10 @@ def test_scan_seam_on_the_simulated_cell(tmp_path, ros_domain_id):
         assert math.degrees(f.groove_angle.value) == pytest.approx(g.groove_angle_deg, abs=0.3)
         assert f.root_gap.value * 1e3 == pytest.approx(g.root_gap_mm, abs=0.2)
         assert f.root_face.value * 1e3 == pytest.approx(g.root_face_mm, abs=0.2)
-        # the live graph finds the ends within ~4 mm (seen: 1.6, 1.9, 2.7 and, in a
-        # clean-clone CI run, 3.4 mm on joint 1, whose scan loses most profiles of one
-        # direction under load; joints 2 and 3 within 0.44 mm; the pure Monte-Carlo
-        # bench gets 0.43 mm): issue 5 keeps it open
-        assert f.length * 1e3 == pytest.approx(g.length_mm, abs=4.0)
+        # ends within 0.2 mm idle, lengths within 0.5 mm with ten CPU hogs
+        # (bench/bench_scan_load.py), since sim time waits for sim_profiler's
+        # rendering (weld_sim.pacing); before, a loaded machine cut 3-50 mm
+        assert f.length * 1e3 == pytest.approx(g.length_mm, abs=1.0)
         inv = joint.seam_pose.inverse()
         # the nominal hand-laser calibration is off by ~0.3 mm / 0.1 deg
         start_err = inv.transform_points(msg_to_point(f.start_point))[0]

@@ -232,6 +232,26 @@ def test_replan_from_a_measured_fill():
     assert len(by_area.passes) == len(high.passes)
 
 
+def test_a_fixed_pass_that_closes_the_groove_is_its_cap():
+    # a thin joint found nearly full after its root pass: less open area than the
+    # fixed second pass deposits, but within the reinforcement: it closes the groove
+    groove = VGroove(8.5, 90.0, 2.0, 1.8, 120.0)
+    second = next(s for s in PROCEDURE.fixed_passes if s.name == 'second')
+    nominal = plan_schedule(groove, PROCEDURE)
+    bead = next(p.bead_area_mm2 for p in nominal.passes if p.parameter_set == 'second')
+    open_mm2 = bead - 0.5 * nominal.reinforcement_area_mm2
+    rest = plan_schedule(groove, PROCEDURE, remaining_area_mm2=open_mm2, completed_passes=1)
+    assert [(p.parameter_set, p.layer) for p in rest.passes] == [(second.name, 2)]
+    assert [layer.kind for layer in rest.layers] == ['cap']
+    assert rest.planned_area_mm2 == pytest.approx(bead)
+    assert groove.thickness_mm < rest.layers[0].top_z_mm < groove.thickness_mm + 1.0
+    # beyond the reinforcement (a full groove; the bead is larger than the
+    # reinforcement) the schedule is refused, with the areas named
+    assert bead > nominal.reinforcement_area_mm2
+    with pytest.raises(ScheduleError, match=r'overfills the groove: only 0.0 mm\^2 open'):
+        plan_schedule(groove, PROCEDURE, completed_passes=1, remaining_area_mm2=0.0)
+
+
 def test_groove_filled_to_the_top_still_gets_its_cap():
     groove = PAPER_JOINTS[3][0]
     rest = plan_schedule(groove, PROCEDURE, remaining_area_mm2=0.0, completed_passes=6)

@@ -20,11 +20,11 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
-from std_msgs.msg import String
+from std_msgs.msg import Header, String
 
 from weld_core.conversions import pointcloud2_to_profile, pose_to_stamped, seconds_to_stamp
 from weld_core.frames import Pose
-from weld_core.qos import IMAGE_QOS, LATCHED_QOS, SENSOR_QOS, STATE_QOS
+from weld_core.qos import COMMAND_QOS, IMAGE_QOS, LATCHED_QOS, SENSOR_QOS, STATE_QOS
 from weld_interfaces.msg import WelderState
 from weld_interfaces.srv import SetArc
 from weld_sim.calibration import load_cell
@@ -84,9 +84,11 @@ def test_sim_nodes_publish_over_dds_on_sim_time(ros_context):
                            parameter_overrides=common + [Parameter('deposit_rate_hz', value=20.0)])
     robot = FakeRobot(ros_context, start)
     probe = Node('probe', context=ros_context)
-    got = {'cloud': [], 'image': [], 'info': [], 'state': [], 'truth': []}
+    got = {'cloud': [], 'image': [], 'info': [], 'state': [], 'truth': [], 'pace': []}
     probe.create_subscription(PointCloud2, '/scancontrol_pointcloud',
                               lambda m: got['cloud'].append(m), SENSOR_QOS)
+    probe.create_subscription(Header, '/sim/pace', lambda m: got['pace'].append(m),
+                              COMMAND_QOS)
     probe.create_subscription(Image, '/camera/image_raw', lambda m: got['image'].append(m),
                               IMAGE_QOS)
     probe.create_subscription(CameraInfo, '/camera/camera_info', lambda m: got['info'].append(m),
@@ -118,8 +120,18 @@ def test_sim_nodes_publish_over_dds_on_sim_time(ros_context):
         assert cloud.header.frame_id == 'scancontrol'
         assert (cloud.height, cloud.width, cloud.point_step) == (1, 1280, 32)
         assert [f.name for f in cloud.fields] == ['x', 'y', 'z', 'intensity']
+        # rendered at an instant of the profiler's own 100 Hz clock, between true poses
+        stamp_s = cloud.header.stamp.sec + cloud.header.stamp.nanosec * 1e-9
+        assert stamp_s * 100.0 == pytest.approx(round(stamp_s * 100.0), abs=1e-6)
         with robot.lock:
-            assert (cloud.header.stamp.sec, cloud.header.stamp.nanosec) in robot.sent
+            sent = sorted(sec + nanosec * 1e-9 for sec, nanosec in robot.sent)
+        assert sent[0] <= stamp_s <= sent[-1]
+        # it paces the simulation (as the welder does): a horizon 0.1 s (pace_lead_s) past
+        # a pose it rendered from
+        sources = {m.frame_id: m.stamp for m in got['pace']}      # the latest of each
+        assert set(sources) == {'sim_profiler', 'sim_welder'}
+        pace = sources['sim_profiler']
+        assert sent[0] + 0.1 < pace.sec + pace.nanosec * 1e-9 <= sent[-1] + 0.1 + 1e-6
         x, z = pointcloud2_to_profile(cloud)
         assert np.isfinite(z).sum() > 1000
         assert 190.0 <= np.nanmin(z) and np.nanmax(z) <= 455.0
@@ -153,6 +165,11 @@ def test_sim_nodes_publish_over_dds_on_sim_time(ros_context):
             robot.step(Pose(start.position_mm + along * 0.05 * k, start.quaternion_xyzw))
             time.sleep(0.005)
         assert wait_for(lambda: got['state'] and got['state'][-1].arc_on, 20.0)
+        # sim time goes on (the torch standing at the end): the welder publishes its
+        # deposits on a sim-time timer, after it has worked through every pose
+        stop.clear()
+        clock_thread = threading.Thread(target=run_clock, daemon=True)
+        clock_thread.start()
         assert wait_for(lambda: json.loads(got['truth'][-1].data)['fill'][0]
                         ['deposited_length_mm'] >= 8.0, 30.0)
         fill = json.loads(got['truth'][-1].data)['fill'][0]

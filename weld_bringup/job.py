@@ -62,6 +62,8 @@ class JobSettings:
         scan_speed_mm_s: Speed of the measuring scan along the corrected seam, mm/s.
         profile_spacing_mm: Distance between the profiles used, mm.
         overscan_mm: Scan beyond each end of the joint, mm.
+        rescan_inset_mm: A re-scan of the fill stays this far inside each end of
+            the joint, mm (off the specimen a flat plate reads as a full groove).
         max_joint_length_mm: Length searched for the joint's end in the inspection, mm.
         weave_frequency_hz: Weave frequency when the pass weaves, Hz.
     """
@@ -74,6 +76,7 @@ class JobSettings:
     scan_speed_mm_s: float = 5.0
     profile_spacing_mm: float = 1.0
     overscan_mm: float = 15.0
+    rescan_inset_mm: float = 10.0
     max_joint_length_mm: float = 520.0
     weave_frequency_hz: float = 1.0
 

@@ -66,6 +66,9 @@ class Sequencer(Node):
         'scan_speed_mm_s': (5.0, 0.5, 50.0, 'Speed of the measuring scan (paper: 5), mm/s.'),
         'profile_spacing_mm': (1.0, 0.1, 10.0, 'Profile spacing of the scans (paper: 1), mm.'),
         'overscan_mm': (15.0, 0.0, 100.0, 'Scan beyond each end of the joint, mm.'),
+        'rescan_inset_mm': (10.0, 0.0, 100.0,
+                            'A re-scan of the fill stays this far inside each end of the '
+                            'joint, mm (off the specimen a flat plate reads as a full groove).'),
         'inspection_back_mm': (200.0, 0.0, 500.0,
                                'Inspection starts this far behind the touch point along -Y of '
                                '{W}, mm: beyond the joint start wherever the marker sits on '
@@ -174,7 +177,8 @@ class Sequencer(Node):
             clearance_mm=p['clearance_mm'], retract_mm=p['retract_mm'],
             inspection_speed_mm_s=p['inspection_speed_mm_s'],
             scan_speed_mm_s=p['scan_speed_mm_s'], profile_spacing_mm=p['profile_spacing_mm'],
-            overscan_mm=p['overscan_mm'], max_joint_length_mm=p['max_joint_length_mm'],
+            overscan_mm=p['overscan_mm'], rescan_inset_mm=p['rescan_inset_mm'],
+            max_joint_length_mm=p['max_joint_length_mm'],
             weave_frequency_hz=p['weave_frequency_hz'])
 
     # --- status ----------------------------------------------------------------------
@@ -478,16 +482,22 @@ class Sequencer(Node):
 
     def _measure(self, sequence: int, seam_frame: Pose, length_mm: float,
                  settings: JobSettings, rescan: bool = False):
+        if rescan:
+            # a re-scan measures only the fill, one way, inside the joint: its beads
+            # may hide the ends, and every profile off the specimen (a flat plate,
+            # which a filled-groove reference reads as flush) would bias the fill
+            inset = min(settings.rescan_inset_mm, 0.25 * length_mm)
+            origin = translate_in_frame(seam_frame, seam_frame, np.array([0.0, inset, 0.0]))
+            span = length_mm - 2.0 * inset
+            return self._scan_seam(sequence, origin, span, settings.scan_speed_mm_s, settings,
+                                   're-scan', single_pass=True, anchor_mm=0.5 * span)
+        # the first scan measures the groove both ways (IQR per direction) and must see
+        # both ends, which bound every pass
         origin = translate_in_frame(seam_frame, seam_frame,
                                     np.array([0.0, -settings.overscan_mm, 0.0]))
-        # the first scan measures the groove both ways (IQR per direction) and must see
-        # both ends, which bound every pass; a re-scan measures only the fill, one way,
-        # and its beads may hide the ends
-        scan = self._scan_seam(sequence, origin, length_mm + 2.0 * settings.overscan_mm,
-                               settings.scan_speed_mm_s, settings,
-                               're-scan' if rescan else 'measuring scan', single_pass=rescan,
-                               anchor_mm=settings.overscan_mm, ends_required=not rescan)
-        return scan
+        return self._scan_seam(sequence, origin, length_mm + 2.0 * settings.overscan_mm,
+                               settings.scan_speed_mm_s, settings, 'measuring scan',
+                               anchor_mm=settings.overscan_mm, ends_required=True)
 
     def _scan_seam(self, sequence: int, origin: Pose, length_mm: float, speed_mm_s: float,
                    settings: JobSettings, what: str, single_pass: bool = False,

@@ -1,6 +1,15 @@
 """The QoS profiles of the graph, named once.
 
-* :data:`SENSOR_QOS`: laser profiles (best effort, keep last 10).
+* :data:`SENSOR_QOS`: laser profiles (best effort, keep last 100: 50 ms of a
+  2 kHz profiler, so that a subscriber's executor busy for a moment loses none;
+  rclpy's sensor-data profile keeps 5, which a loaded machine overran).
+* :data:`LATEST_QOS`: a consumer of a high-rate stream that acts on its newest
+  sample only (the simulated welder and camera on the true TCP pose): best
+  effort, keep last 1, so that a busy executor never works through a backlog
+  of stale poses.
+* :data:`LOCKSTEP_QOS`: a simulated device that paces sim time (weld_sim.pacing)
+  and must see every true TCP pose: reliable, keep last 100 (more than its
+  pacing lead lets through).
 * :data:`IMAGE_QOS`: camera frames: reliable, keep last 2. A 5 MP mono8 frame is
   5 MB, about 80 UDP fragments; with best effort one lost fragment loses the
   frame (measured here: 1 of 5 software-triggered frames arrived, against 5 of
@@ -20,10 +29,28 @@
   rclpy's TimeSource subscribes).
 """
 
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
-                       qos_profile_sensor_data)
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-SENSOR_QOS = qos_profile_sensor_data
+SENSOR_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=100,
+    reliability=ReliabilityPolicy.BEST_EFFORT,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
+LATEST_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.BEST_EFFORT,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
+LOCKSTEP_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=100,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
 
 LATCHED_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,

@@ -77,10 +77,15 @@ class LaserProfilerNode(Node):
         self._hand_laser = self._load_hand_laser()
         self._group = ReentrantCallbackGroup()
         self._lock = threading.Lock()
-        self._poses = PoseBuffer(max_extrapolation_s=0.05)
-        # profiles waiting for a TCP pose: (stamp_s, (x, z), stamp msg, recording, direction)
+        # two minutes of TCP poses at the RSI rate: a profile is tagged within seconds
+        self._poses = PoseBuffer(max_extrapolation_s=0.05, capacity=30000)
+        # profiles waiting for a TCP pose: (stamp_s, (x, z), stamp msg)
         self._pending: list[tuple] = []
+        # during a scan: its profiles, and (first stamp s, direction) of each leg so far;
+        # a profile belongs to the leg its stamp falls in, however late it arrives
         self._recording: list[TaggedProfile] | None = None
+        self._legs: list[tuple[float, int]] = []
+        self._unposed = 0           # profiles of this scan without a TCP pose at their stamp
         self._reference: Pose | None = None
         # the empty groove last measured per joint sequence: the reference of a
         # later single-pass re-scan, whose fill hides the backing (root offset from
@@ -89,7 +94,6 @@ class LaserProfilerNode(Node):
         self._scan_groove: VGroove | None = None
         self.last_scan: list[TaggedProfile] = []
         self._last_profile_stamp_s = -math.inf
-        self._direction = 1
         self._profile_count = 0
         self._params = self._extraction_params()
         self._feature_pub = self.create_publisher(GrooveProfile, '/laser/profile_features',
@@ -222,8 +226,7 @@ class LaserProfilerNode(Node):
         with self._lock:
             # extraction waits for the TCP pose: during a scan the profile is first
             # projected onto the seam's cross-section
-            self._pending.append((stamp, (x, z), msg.header.stamp,
-                                  self._recording is not None, self._direction))
+            self._pending.append((stamp, (x, z), msg.header.stamp))
         self._process_ready()
 
     def _process_ready(self) -> None:
@@ -240,17 +243,23 @@ class LaserProfilerNode(Node):
             for item in self._pending:
                 # a profile newer than the newest pose waits for the next pose
                 (keep if latest < item[0] < latest + 0.5 else ready).append(item)
-            self._pending = keep[-200:]
+            if len(keep) > 2000:     # no pose for seconds: the pose stream is gone
+                self._unposed += len(keep) - 2000 if self._recording is not None else 0
+                keep = keep[-2000:]
+            self._pending = keep
             if self._params is None:
                 self._params = self._extraction_params()
             params, reference, groove = self._params, self._reference, self._scan_groove
-            poses = []
+            poses, legs = [], []
             for item in ready:
+                legs.append(self._leg_direction(item[0]))
                 try:
                     poses.append(self._poses.at(item[0]))
                 except PoseInterpolationError:
                     poses.append(None)
-        for (stamp, (x, z), msg_stamp, recording, direction), pose in zip(ready, poses):
+                    self._unposed += legs[-1] is not None
+        for (stamp, (x, z), msg_stamp), pose, direction in zip(ready, poses, legs):
+            recording = direction is not None
             tagged = None
             if pose is not None and reference is not None and recording:
                 s_in_ref = reference.inverse() @ pose @ self._hand_laser
@@ -263,13 +272,22 @@ class LaserProfilerNode(Node):
                 features = extract_profile_features(x, z, params)
                 if pose is not None:
                     nominal = features.seam_z_mm if features.valid else _nominal_z(z)
-                    tagged = tag_profile(stamp, features, pose, self._hand_laser, nominal,
-                                         direction)
+                    tagged = tag_profile(stamp, features, pose, self._hand_laser, nominal)
             with self._lock:
                 self._last_profile_stamp_s = max(self._last_profile_stamp_s, stamp)
                 if recording and tagged is not None and self._recording is not None:
                     self._recording.append(tagged)
             self._feature_pub.publish(profile_to_msg(tagged, features, msg_stamp))
+
+    def _leg_direction(self, stamp_s: float) -> int | None:
+        """The direction of the scan leg a stamp falls in; None outside a scan (under the lock)."""
+        if self._recording is None:
+            return None
+        direction = None
+        for start_s, leg_direction in self._legs:
+            if stamp_s >= start_s:
+                direction = leg_direction
+        return direction
 
     # --- action ------------------------------------------------------------------
     def _on_goal(self, goal: ScanSeam.Goal) -> GoalResponse:
@@ -357,6 +375,8 @@ class LaserProfilerNode(Node):
             legs.append((start, -1))
         with self._lock:
             self._recording = []
+            self._legs = []
+            self._unposed = 0
             self._reference = seam_frame
             # only a re-scan (single pass) of a joint measured before takes its groove
             self._scan_groove = (self._grooves.get(goal.joint_sequence) if goal.single_pass
@@ -364,23 +384,31 @@ class LaserProfilerNode(Node):
         try:
             travelled = 0.0
             for target, direction in legs:
+                # legs are told apart in the stamps' own clock (the robot's): a leg
+                # begins after the newest TCP pose seen before its move starts
                 with self._lock:
-                    self._direction = direction
+                    self._legs.append((self._poses.latest_stamp_s, direction))
                 self._move_to(goal_handle, target, speed_mm_s, base_distance_mm=travelled,
                               leg_mm=length_mm)
                 # profiles of the leg's last millimetres may still be on their way
-                self._wait_for_profiles_until(self.get_clock().now().nanoseconds * 1e-9)
+                with self._lock:
+                    leg_end_s = self._poses.latest_stamp_s
+                self._wait_for_profiles_until(leg_end_s)
                 travelled += length_mm
             # profiles stamped before the last pose still wait for a later pose
             self._wait_for_pending()
             with self._lock:
-                tagged = list(self._recording)
+                tagged = sorted(self._recording, key=lambda t: t.stamp_s)
+                unposed = self._unposed
         finally:
             with self._lock:
                 self._recording = None
+                self._legs = []
                 self._reference = None
                 self._scan_groove = None
-                self._direction = 1
+        if unposed:
+            self.get_logger().warning(f'{unposed} profiles of the scan had no TCP pose at their '
+                                      'stamp and were left out')
         self.last_scan = tagged     # for diagnostics and tests
         # start and end from every profile; features and the result's profiles thinned
         evaluation = evaluate_scan(tagged, seam_frame, self._hand_laser,

@@ -24,11 +24,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.ndimage import median_filter
-from scipy.spatial.transform import Rotation, Slerp
 
 from weld_core.errors import GeometryError, WeldError
 from weld_core.frames import Pose
 from weld_core.groove import VGroove
+from weld_core.pose_buffer import PoseBuffer, PoseInterpolationError  # noqa: F401 (re-exported)
 from weld_laser.profile_features import ProfileFeatures
 
 #: Features aggregated along the seam: name -> ProfileFeatures attribute.
@@ -45,10 +45,6 @@ AGGREGATED_FEATURES = {
 
 class SeamScanError(WeldError):
     """A seam scan cannot be evaluated (the message says why)."""
-
-
-class PoseInterpolationError(SeamScanError, ValueError):
-    """A stamp lies outside the recorded TCP poses."""
 
 
 @dataclass(frozen=True)
@@ -124,67 +120,6 @@ class SeamScanResult:
     top_tilt_about_y_deg: float = math.nan
     confidence: float = 0.0
     profiles_used: int = 0
-
-
-class PoseBuffer:
-    """TCP poses by stamp, interpolated linearly (position) and by slerp (rotation).
-
-    Args:
-        max_extrapolation_s: A stamp this far outside the recorded span takes
-            the nearest pose; further out it is an error.
-    """
-
-    def __init__(self, max_extrapolation_s: float = 0.02) -> None:
-        self._stamps: list[float] = []
-        self._poses: list[Pose] = []
-        self.max_extrapolation_s = max_extrapolation_s
-
-    def __len__(self) -> int:
-        return len(self._stamps)
-
-    def add(self, stamp_s: float, pose: Pose) -> None:
-        """Record a TCP pose (stamps should arrive in order; out-of-order ones are sorted in)."""
-        if self._stamps and stamp_s < self._stamps[-1]:
-            i = int(np.searchsorted(self._stamps, stamp_s))
-            self._stamps.insert(i, stamp_s)
-            self._poses.insert(i, pose)
-        else:
-            self._stamps.append(stamp_s)
-            self._poses.append(pose)
-
-    @property
-    def latest_stamp_s(self) -> float:
-        """Stamp of the newest pose, s (-inf when empty)."""
-        return self._stamps[-1] if self._stamps else -math.inf
-
-    def clear(self) -> None:
-        """Forget all poses."""
-        self._stamps.clear()
-        self._poses.clear()
-
-    def at(self, stamp_s: float) -> Pose:
-        """The TCP pose at a stamp.
-
-        Raises:
-            PoseInterpolationError: No poses, or the stamp is outside the span
-                by more than ``max_extrapolation_s``.
-        """
-        if not self._stamps:
-            raise PoseInterpolationError('no TCP poses recorded')
-        t = self._stamps
-        if stamp_s <= t[0] or stamp_s >= t[-1]:
-            nearest = 0 if stamp_s <= t[0] else len(t) - 1
-            if abs(stamp_s - t[nearest]) > self.max_extrapolation_s:
-                raise PoseInterpolationError(
-                    f'stamp {stamp_s:.4f} s is outside the TCP poses [{t[0]:.4f}, {t[-1]:.4f}] s')
-            return self._poses[nearest]
-        i = int(np.searchsorted(t, stamp_s))
-        t0, t1 = t[i - 1], t[i]
-        p0, p1 = self._poses[i - 1], self._poses[i]
-        f = 0.0 if t1 == t0 else (stamp_s - t0) / (t1 - t0)
-        position = (1.0 - f) * p0.position_mm + f * p1.position_mm
-        slerp = Slerp([0.0, 1.0], Rotation.from_quat([p0.quaternion_xyzw, p1.quaternion_xyzw]))
-        return Pose(position, slerp([f]).as_quat()[0])
 
 
 def cross_section_profile(x_mm: np.ndarray, z_mm: np.ndarray,

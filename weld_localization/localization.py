@@ -13,16 +13,16 @@ base: +Z of base by default), or the lower error when no prior is given.
 
 from __future__ import annotations
 
-import bisect
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy.spatial.transform import Rotation, Slerp
 
 from weld_core.frames import Pose, homogeneous
+from weld_core.pose_buffer import PoseBuffer as CorePoseBuffer
+from weld_core.pose_buffer import PoseInterpolationError
 from weld_localization.errors import (DuplicateSequenceError, MarkerPoseError, NoMarkerError,
                                       ObliqueMarkerError, PoseLookupError)
 from weld_localization.fiducials import MarkerDetection
@@ -258,7 +258,7 @@ def draw_joints(gray: np.ndarray, joints: Iterable[JointEstimate], camera_matrix
     return drawn
 
 
-class PoseBuffer:
+class PoseBuffer(CorePoseBuffer):
     """Recent stamped TCP poses; the pose at an image's stamp by interpolation.
 
     Args:
@@ -266,24 +266,10 @@ class PoseBuffer:
     """
 
     def __init__(self, capacity: int = 500) -> None:
-        self.capacity = int(capacity)
-        self._stamps: list[float] = []
-        self._poses: list[Pose] = []
-
-    def __len__(self) -> int:
-        return len(self._stamps)
-
-    def add(self, stamp_s: float, pose: Pose) -> None:
-        """Add a pose; out-of-order stamps are inserted in place."""
-        index = bisect.bisect_right(self._stamps, stamp_s)
-        self._stamps.insert(index, float(stamp_s))
-        self._poses.insert(index, pose)
-        if len(self._stamps) > self.capacity:
-            del self._stamps[0]
-            del self._poses[0]
+        super().__init__(capacity=capacity)
 
     def pose_at(self, stamp_s: float, tolerance_s: float = 0.05) -> Pose:
-        """The pose at a time: interpolated (linear, slerp) between neighbours.
+        """The pose at an image's stamp: interpolated (linear, slerp) between neighbours.
 
         A stamp outside the buffered span is allowed by ``tolerance_s`` (the robot
         is then taken as standing at the nearest pose).
@@ -292,22 +278,7 @@ class PoseBuffer:
             PoseLookupError: Empty buffer, or the stamp is outside the span by more
                 than the tolerance.
         """
-        if not self._stamps:
-            raise PoseLookupError('no robot pose received yet')
-        first, last = self._stamps[0], self._stamps[-1]
-        if stamp_s < first - tolerance_s or stamp_s > last + tolerance_s:
-            raise PoseLookupError(
-                f'image stamp {stamp_s:.3f} s is outside the robot poses '
-                f'[{first:.3f}, {last:.3f}] s by more than {tolerance_s:g} s')
-        if stamp_s <= first:
-            return self._poses[0]
-        if stamp_s >= last:
-            return self._poses[-1]
-        i = bisect.bisect_right(self._stamps, stamp_s)
-        t0, t1 = self._stamps[i - 1], self._stamps[i]
-        p0, p1 = self._poses[i - 1], self._poses[i]
-        if t1 - t0 < 1e-12:
-            return p1
-        f = (stamp_s - t0) / (t1 - t0)
-        slerp = Slerp([0.0, 1.0], Rotation.from_quat([p0.quaternion_xyzw, p1.quaternion_xyzw]))
-        return Pose((1 - f) * p0.position_mm + f * p1.position_mm, slerp([f]).as_quat()[0])
+        try:
+            return self.at(stamp_s, tolerance_s)
+        except PoseInterpolationError as exc:
+            raise PoseLookupError(f'image: {exc}') from None

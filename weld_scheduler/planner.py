@@ -339,13 +339,23 @@ class _Context:
 
 
 def _fixed_layer(ctx: _Context, z0: float, parameter_set: ParameterSet) -> _LayerPlan:
+    """A fixed pass of the procedure from z0; the cap when its bead closes the groove.
+
+    A re-plan after the root pass may find less open area than the fixed second
+    pass deposits: within the reinforcement that pass then closes the groove
+    (kind ``cap``, nothing follows); beyond it the schedule is refused.
+    """
     area, bead = ctx.nominal[parameter_set.name]
-    deposited = ctx.groove.area_mm2(z0) + area
-    if deposited > ctx.total_area + _AREA_EPS_MM2:
+    open_area = ctx.total_area - ctx.groove.area_mm2(min(z0, ctx.top_z))
+    if area > open_area + ctx.reinforcement_area + _AREA_EPS_MM2:
         raise ScheduleError(f'fixed pass {parameter_set.name!r} ({area:.1f} mm^2) overfills the '
-                            f'groove: only {ctx.total_area - ctx.groove.area_mm2(z0):.1f} mm^2 '
-                            f'open above z={z0:.2f} mm')
-    z1 = ctx.level_for_area(deposited)
+                            f'groove: only {open_area:.1f} mm^2 open above z={z0:.2f} mm and '
+                            f'{ctx.reinforcement_area:.1f} mm^2 of reinforcement')
+    if area >= open_area - _AREA_EPS_MM2:
+        top = ctx.top_z + (area - open_area) / (ctx.cap_right - ctx.cap_left)
+        return _LayerPlan(parameter_set, 1, z0, top, ctx.cap_left, ctx.cap_right, bead,
+                          parameter_set.travel_speed_mm_s, 'cap')
+    z1 = ctx.level_for_area(ctx.groove.area_mm2(z0) + area)
     left, right = ctx.walls(0.5 * (z0 + z1))
     return _LayerPlan(parameter_set, 1, z0, z1, left, right, bead,
                       parameter_set.travel_speed_mm_s, 'fixed')
@@ -627,10 +637,14 @@ def plan_schedule(groove: VGroove, procedure: WeldingProcedure,
             layer = _fixed_layer(ctx, z, parameter_set)
             fixed.append(layer)
             z = layer.top_z_mm
+            if layer.kind == 'cap':
+                break
         remaining = ctx.total_area - groove.area_mm2(min(z, ctx.top_z)) + ctx.reinforcement_area
         smallest = min(ctx.nominal[s.name][0] for s in procedure.parameter_sets)
-        if z >= ctx.top_z - 1e-9 and remaining <= 0.25 * smallest and not fixed:
-            candidates: list[tuple[_LayerPlan, ...]] = [()]
+        if fixed and fixed[-1].kind == 'cap':
+            candidates: list[tuple[_LayerPlan, ...]] = [()]     # a fixed pass closed it
+        elif z >= ctx.top_z - 1e-9 and remaining <= 0.25 * smallest and not fixed:
+            candidates = [()]
         else:
             candidates = _search(ctx, z, options)
     except GeometryError as exc:

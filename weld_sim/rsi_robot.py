@@ -457,7 +457,8 @@ class RsiRobotLoop:
     def __init__(self, robot: RsiRobot, pc_address: tuple[str, int], fast_mode: bool = False,
                  fast_reply_timeout_s: float = 0.05, max_real_time_factor: float = 0.0,
                  bind_address: tuple[str, int] = ('0.0.0.0', 0),
-                 on_cycle: Callable[[RsiRobot], None] | None = None, rt_priority: int = 0):
+                 on_cycle: Callable[[RsiRobot], None] | None = None, rt_priority: int = 0,
+                 pace: Callable[[float, float], bool] | None = None):
         """Open the socket (not yet running).
 
         Args:
@@ -474,6 +475,9 @@ class RsiRobotLoop:
             rt_priority: SCHED_FIFO priority of the loop thread, 1..99, as the controller's
                 RSI runs in real time (0: normal scheduling; where not permitted it runs
                 normally and says so in :attr:`events`).
+            pace: Fast mode: ``pace(sim_time_s, monotonic_s)`` says whether the next
+                cycle may run; the loop waits while it says no (the lockstep with
+                the simulated sensors, :class:`weld_sim.pacing.PaceGate`).
         """
         self.robot = robot
         self.pc_address = pc_address
@@ -482,6 +486,7 @@ class RsiRobotLoop:
         self.max_real_time_factor = float(max_real_time_factor)
         self.on_cycle = on_cycle
         self.rt_priority = int(rt_priority)
+        self.pace = pace
         self.replies = 0
         self.late_cycles = 0
         self.wrong_ipoc = 0
@@ -612,6 +617,12 @@ class RsiRobotLoop:
                 if was_active and not robot.active:
                     self.events.append(f'RSI stopped: {robot.stop_reason}')
                     self._call_on_cycle()           # the last state: no datagram follows
+            if self.fast_mode and self.pace is not None:
+                # sim time waits for the slowest simulated sensor (outside the lock:
+                # a restart may come meanwhile)
+                while self._running.is_set() and not self.pace(robot.sim_time_s,
+                                                               time.monotonic()):
+                    time.sleep(0.0005)
             if self.fast_mode and self.max_real_time_factor > 0:
                 ahead = (robot.sim_time_s - sim_start) / self.max_real_time_factor - \
                     (time.monotonic() - wall_start)

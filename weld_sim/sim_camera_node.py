@@ -35,7 +35,7 @@ from std_srvs.srv import Trigger
 from weld_core.conversions import array_to_image, intrinsics_to_camera_info
 from weld_core.errors import WeldError
 from weld_core.node_runner import run_node
-from weld_core.qos import IMAGE_QOS, SENSOR_QOS
+from weld_core.qos import IMAGE_QOS, LATEST_QOS
 from weld_sim.calibration import camera_from_dict, config_dir, read_yaml
 from weld_sim.camera_model import CameraRenderer, CameraSpec
 from weld_sim.node_common import node_rng, pose_from_msg, start_sim_node
@@ -82,7 +82,7 @@ class SimCameraNode(Node):
                                                 qos_overriding_options=overridable)
         self._info_pub = self.create_publisher(CameraInfo, '/camera/camera_info', IMAGE_QOS,
                                                qos_overriding_options=overridable)
-        self.create_subscription(PoseStamped, '/sim/tcp_pose_true', self._on_pose, SENSOR_QOS)
+        self.create_subscription(PoseStamped, '/sim/tcp_pose_true', self._on_pose, LATEST_QOS)
         self._group = MutuallyExclusiveCallbackGroup()
         self._timer = None
         if values['trigger_mode']:

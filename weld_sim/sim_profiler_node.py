@@ -3,9 +3,17 @@
 Subscribes ``/sim/tcp_pose_true`` (PoseStamped, base, m; the true TCP from
 sim_robot) and ``/sim/deposits`` (the welder's deposit state); publishes
 ``/scancontrol_pointcloud`` (PointCloud2, frame ``scancontrol``, the public
-driver's layout) at ``rate_hz`` of the node clock (sim time with
-use_sim_time). Each profile is rendered at the latest true pose through the
-TRUE hand-laser transform, stamped with that pose's stamp.
+driver's layout) every ``1 / rate_hz`` of the true poses' time (sim time in
+fast mode), as a sensor triggered by its own clock: each profile is rendered
+at the true pose interpolated to its instant, through the TRUE hand-laser
+transform, and stamped with that instant. Profiles follow the controller's
+cycles, so none is rendered while RSI is stopped.
+
+In fast mode it paces the simulation (:mod:`weld_sim.pacing`): while its
+transfer is on it publishes on ``/sim/pace`` the sim time it can follow up
+to (the last pose rendered from, plus ``pace_lead_s``), so that sim time never
+outruns the rendering on a loaded machine; a zero horizon when the transfer
+stops.
 
 Profile transfer can be switched as the scanCONTROL SDK's start/stop profile
 transfer does: service ``/scancontrol/profile_transfer`` (std_srvs/SetBool),
@@ -15,18 +23,21 @@ streams only during scans, which keeps its bag small and the cell fast.
 
 from __future__ import annotations
 
+import math
+
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import String
 from std_srvs.srv import SetBool
 
-from weld_core.conversions import profile_to_pointcloud2
+from weld_core.conversions import profile_to_pointcloud2, seconds_to_stamp, stamp_to_seconds
 from weld_core.errors import WeldError
 from weld_core.node_runner import run_node
-from weld_core.qos import LATCHED_QOS, SENSOR_QOS
+from weld_core.pose_buffer import PoseBuffer
+from weld_core.qos import LATCHED_QOS, LOCKSTEP_QOS, SENSOR_QOS
 from weld_sim.conversions import msg_to_deposits
-from weld_sim.node_common import node_rng, pose_from_msg, start_sim_node
+from weld_sim.node_common import PacePublisher, node_rng, pose_from_msg, start_sim_node
 from weld_sim.params import Param
 from weld_sim.profiler_model import ProfilerModel, ProfilerSpec
 
@@ -38,7 +49,11 @@ class SimProfilerNode(Node):
         """Create the node; kwargs go to rclpy's Node (context, parameter_overrides)."""
         super().__init__('sim_profiler', **kwargs)
         values, self.scene, truth, seed = start_sim_node(self, [
-            Param('rate_hz', 100.0, 'Profile rate in node-clock (sim) time, Hz', 1.0, 2000.0),
+            Param('rate_hz', 100.0, 'Profile rate in the true poses\' (sim) time, Hz', 1.0,
+                  2000.0),
+            Param('pace_lead_s', 0.1, 'Sim time the controller may run ahead of the last '
+                  'pose rendered from, s (the horizon on /sim/pace; 0: no pacing)', 0.0, 10.0,
+                  read_only=True),
             Param('frame_id', 'scancontrol', 'Frame of the published profiles', read_only=True),
             Param('depth_noise_mm', 0.02, 'Depth noise standard deviation, mm', 0.0, 2.0,
                   read_only=True),
@@ -56,15 +71,18 @@ class SimProfilerNode(Node):
         self._hand_laser = truth.hand_laser
         self._rng = node_rng(seed, 2910)
         self._frame = values['frame_id']
-        self._pose = None
-        self._stamp = None
+        self._period_s = 1.0 / values['rate_hz']
+        # the true poses since the last profile: each profile is rendered at its instant
+        self._poses = PoseBuffer(max_extrapolation_s=0.0, capacity=10000)
+        self._next_profile_s = math.nan
         self._deposits = None
         self._pub = self.create_publisher(PointCloud2, '/scancontrol_pointcloud', SENSOR_QOS)
-        self.create_subscription(PoseStamped, '/sim/tcp_pose_true', self._on_pose, SENSOR_QOS)
+        self._pace = PacePublisher(self, values['pace_lead_s'])
+        self.create_subscription(PoseStamped, '/sim/tcp_pose_true', self._on_pose,
+                                 LOCKSTEP_QOS)
         self.create_subscription(String, '/sim/deposits', self._on_deposits, LATCHED_QOS)
         self._transfer = bool(values['transfer_on_start'])
         self.create_service(SetBool, '/scancontrol/profile_transfer', self._on_transfer)
-        self._timer = self.create_timer(1.0 / values['rate_hz'], self._publish)
         self.add_post_set_parameters_callback(self._on_params)
         self.get_logger().info(f'scene {self.scene.name!r} ({len(self.scene.joints)} joints), '
                                f'{values["rate_hz"]:g} Hz, frame {self._frame!r}')
@@ -72,14 +90,33 @@ class SimProfilerNode(Node):
     def _on_params(self, params) -> None:
         for p in params:
             if p.name == 'rate_hz':
-                self._timer.cancel()
-                self.destroy_timer(self._timer)
-                self._timer = self.create_timer(1.0 / p.value, self._publish)
+                self._period_s = 1.0 / p.value
 
     def _on_pose(self, msg: PoseStamped) -> None:
         pose = pose_from_msg(self, msg)
-        if pose is not None:
-            self._pose, self._stamp = pose, msg.header.stamp
+        if pose is None:
+            return
+        stamp_s = stamp_to_seconds(msg.header.stamp)
+        self._poses.add(stamp_s, pose)
+        if not self._transfer:
+            self._poses.discard_before(stamp_s)
+            return
+        if not math.isfinite(self._next_profile_s) or \
+                self._next_profile_s < self._poses.earliest_stamp_s:
+            # the first pose since the transfer started: profiles from here on
+            self._next_profile_s = math.ceil(stamp_s / self._period_s) * self._period_s
+        while self._next_profile_s <= stamp_s:
+            self._render(self._next_profile_s)
+            self._next_profile_s += self._period_s
+        self._poses.discard_before(self._next_profile_s)
+        self._pace.processed(stamp_s)
+
+    def _render(self, stamp_s: float) -> None:
+        sensor = self._poses.at(stamp_s) @ self._hand_laser
+        profile = self._model.render(sensor, self._deposits, self._rng)
+        self._pub.publish(profile_to_pointcloud2(profile.x_mm, profile.z_mm,
+                                                 seconds_to_stamp(stamp_s), self._frame,
+                                                 profile.intensity))
 
     def _on_deposits(self, msg: String) -> None:
         try:
@@ -89,17 +126,12 @@ class SimProfilerNode(Node):
 
     def _on_transfer(self, request, response):
         self._transfer = bool(request.data)
+        self._next_profile_s = math.nan
+        if not self._transfer:
+            self._pace.release()     # sim time no longer waits for the rendering
         response.success = True
         response.message = 'profile transfer ' + ('started' if self._transfer else 'stopped')
         return response
-
-    def _publish(self) -> None:
-        if self._pose is None or not self._transfer:
-            return
-        sensor = self._pose @ self._hand_laser
-        profile = self._model.render(sensor, self._deposits, self._rng)
-        self._pub.publish(profile_to_pointcloud2(profile.x_mm, profile.z_mm, self._stamp,
-                                                 self._frame, profile.intensity))
 
 
 def main(args=None) -> None:

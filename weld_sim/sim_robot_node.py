@@ -4,10 +4,14 @@ The controller runs on its own thread (:class:`weld_sim.rsi_robot.RsiRobotLoop`)
 Real-time mode: a datagram every 4 (or 12) ms of wall clock. Fast mode: the
 next datagram as soon as the reply is in; it then owns sim time and publishes
 ``/clock`` in cycle steps (every ``clock_every_n_cycles`` cycles), capped by
-``max_real_time_factor``.
+``max_real_time_factor`` and held in lockstep with the simulated sensors
+(:mod:`weld_sim.pacing`): a cycle runs only while its sim time is within the
+horizon every sensor last published on ``/sim/pace``.
 
 Interfaces:
     topic ``/clock`` (rosgraph_msgs/Clock, fast mode)
+    topic ``/sim/pace`` (std_msgs/Header, subscribed in fast mode): frame_id names the
+        sensor, stamp is the sim time it can follow up to (zero: it does not pace)
     topic ``/sim/tcp_pose_true`` (geometry_msgs/PoseStamped, base, m): the true TCP pose
     topic ``/sim/rsi_status`` (std_msgs/String JSON, latched): active, stop reason, Delay, IPOC
     service ``/sim/rsi_reset`` (std_srvs/Trigger): restart RSI after a stop
@@ -16,6 +20,7 @@ Interfaces:
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 from rcl_interfaces.msg import SetParametersResult
@@ -24,15 +29,16 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from geometry_msgs.msg import PoseStamped
 from rosgraph_msgs.msg import Clock as ClockMsg
-from std_msgs.msg import String
+from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 
-from weld_core.conversions import seconds_to_stamp
+from weld_core.conversions import seconds_to_stamp, stamp_to_seconds
 from weld_core.node_runner import run_node
 from weld_core.parameters import declare_ranged
-from weld_core.qos import CLOCK_QOS, LATCHED_QOS, STATE_QOS
+from weld_core.qos import CLOCK_QOS, COMMAND_QOS, LATCHED_QOS, STATE_QOS
 from weld_rsi_bridge.conversions import frame_to_stamped
 from weld_rsi_bridge.protocol import load_rsi_config
+from weld_sim.pacing import PaceGate
 from weld_sim.rsi_robot import CorrectionLimits, KinematicModel, RsiRobot, RsiRobotLoop
 
 DEFAULT_CONFIG = str(Path(__file__).resolve().parents[1] / 'config' / 'rsi' / 'sim' /
@@ -69,11 +75,15 @@ class SimRobotNode(Node):
         self._pose_pub = self.create_publisher(PoseStamped, '/sim/tcp_pose_true', STATE_QOS)
         self._status_pub = self.create_publisher(String, '/sim/rsi_status', LATCHED_QOS)
         self.create_service(Trigger, '/sim/rsi_reset', self._on_reset)
+        self.pace_gate = PaceGate(timeout_s=p['pace_timeout_s'])
+        if self._fast:
+            self.create_subscription(Header, '/sim/pace', self._on_pace, COMMAND_QOS)
         address = (p['pc_ip'] or config.ip_number, p['pc_port'] or config.port)
         self.loop = RsiRobotLoop(self.robot, address, fast_mode=self._fast,
                                  fast_reply_timeout_s=p['fast_reply_timeout_ms'] / 1000.0,
                                  max_real_time_factor=p['max_real_time_factor'],
-                                 on_cycle=self._on_cycle, rt_priority=p['rt_priority'])
+                                 on_cycle=self._on_cycle, rt_priority=p['rt_priority'],
+                                 pace=self.pace_gate.allows if self._fast else None)
         self._last_status = None
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.2, self._publish_status, clock=steady)
@@ -123,8 +133,17 @@ class SimRobotNode(Node):
         declare('rt_priority', 0, 'SCHED_FIFO priority of the controller thread, 1..99 (0: normal '
                 'scheduling); where not permitted it runs normally and logs so',
                 value_range=(0, 99))
+        declare('pace_timeout_s', 5.0, 'fast mode: wall time a simulated sensor on /sim/pace may '
+                'hold sim time without a new horizon before it is dropped, s',
+                value_range=(0.1, 600.0))
         declare('sim_start_time_s', 1.0, 'fast mode: sim time at the first cycle, s',
                 value_range=(0.0, 1.0e9))
+
+    def _on_pace(self, msg: Header) -> None:
+        was = self.pace_gate.sources
+        self.pace_gate.update(msg.frame_id, stamp_to_seconds(msg.stamp), time.monotonic())
+        if msg.frame_id not in was and msg.frame_id in self.pace_gate.sources:
+            self.get_logger().info(f'sim time now paced by {msg.frame_id!r} as well')
 
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         for parameter in parameters:
@@ -150,6 +169,11 @@ class SimRobotNode(Node):
                   'sim_time_s': round(robot.sim_time_s, 6), 'out_of_reach': robot.out_of_reach,
                   'mode': robot.mode, 'fast_mode': self._fast}
         key = (status['active'], status['stop_reason'], status['delay'], status['out_of_reach'])
+        while self.pace_gate.dropped:
+            self.get_logger().warning(
+                f'{self.pace_gate.dropped.pop(0)!r} held sim time for more than '
+                f'{self.pace_gate.timeout_s:g} s without a new horizon: it paces no more '
+                'until it publishes one')
         while self.loop.events:
             message = self.loop.events.pop(0)
             self.get_logger().warning(message)

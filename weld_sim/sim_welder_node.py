@@ -12,7 +12,11 @@ the reason.
 While the arc is on, each true-pose update deposits the metal melted since the
 previous one (time from the pose stamps, i.e. sim time), so the bead follows
 the real motion, weaving included. The arc breaks (and is reported) when the
-wire tip moves more than ``arc_break_distance_mm`` from the work.
+wire tip moves more than ``arc_break_distance_mm`` from the work. In fast
+mode it paces the simulation (:mod:`weld_sim.pacing`): it takes every true
+pose and publishes on ``/sim/pace`` the last one processed plus
+``pace_lead_s``, so that neither the deposit nor a touch is lost to a loaded
+machine.
 """
 
 from __future__ import annotations
@@ -23,13 +27,13 @@ from std_msgs.msg import String
 
 from weld_core.conversions import stamp_to_seconds
 from weld_core.node_runner import run_node
-from weld_core.qos import LATCHED_QOS, SENSOR_QOS, STATE_QOS
+from weld_core.qos import LATCHED_QOS, LOCKSTEP_QOS, STATE_QOS
 from weld_core.units import MM_PER_M
 from weld_interfaces.msg import WelderState
 from weld_interfaces.srv import SetArc
 from weld_sim.conversions import deposits_to_msg, ground_truth_to_msg
 from weld_sim.errors import ArcRefusedError
-from weld_sim.node_common import pose_from_msg, start_sim_node
+from weld_sim.node_common import PacePublisher, pose_from_msg, start_sim_node
 from weld_sim.params import Param
 from weld_sim.welder_model import PAPER_DEPOSITION_COEFFICIENT, WelderModel, WelderSpec
 
@@ -52,6 +56,9 @@ class SimWelderNode(Node):
                   'Deposited / melted wire volume (the paper a_H)', 0.5, 1.5, read_only=True),
             Param('bead_width_mm', 6.0, 'Natural bead width without weaving, mm', 1.0, 30.0,
                   read_only=True),
+            Param('pace_lead_s', 0.1, 'Sim time the controller may run ahead of the last '
+                  'true pose processed, s (the horizon on /sim/pace; 0: no pacing)', 0.0, 10.0,
+                  read_only=True),
             Param('arc_break_distance_mm', 15.0, 'The arc breaks when the wire tip is farther '
                   'than this from the work, mm', 1.0, 100.0),
         ])
@@ -68,7 +75,10 @@ class SimWelderNode(Node):
         self._state_pub = self.create_publisher(WelderState, '/welder/state', STATE_QOS)
         self._deposit_pub = self.create_publisher(String, '/sim/deposits', LATCHED_QOS)
         self._truth_pub = self.create_publisher(String, '/sim/ground_truth', LATCHED_QOS)
-        self.create_subscription(PoseStamped, '/sim/tcp_pose_true', self._on_pose, SENSOR_QOS)
+        self.create_subscription(PoseStamped, '/sim/tcp_pose_true', self._on_pose,
+                                 LOCKSTEP_QOS)
+        # every true pose, in lockstep: the deposit follows the weave, the touch is seen
+        self._pace = PacePublisher(self, values['pace_lead_s'])
         self.create_service(SetArc, '/welder/set_arc', self._on_set_arc)
         self._state_timer = self.create_timer(1.0 / values['state_rate_hz'], self._publish_state)
         self._deposit_timer = self.create_timer(1.0 / values['deposit_rate_hz'],
@@ -105,6 +115,7 @@ class SimWelderNode(Node):
                 dt = min(t - self._last_t, _MAX_STEP_S)
                 self._model.deposit_step(pose, self._arc.wire_feed_speed * MM_PER_M, dt)
         self._last_t = t
+        self._pace.processed(t)
 
     def _on_set_arc(self, request: SetArc.Request, response: SetArc.Response):
         if not request.arc_on:

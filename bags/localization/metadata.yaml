@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 19720000000
+    nanoseconds: 11740000000
   starting_time:
-    nanoseconds_since_epoch: 16900000000
-  message_count: 1279
+    nanoseconds_since_epoch: 9640000000
+  message_count: 1033
   topics_with_message_count:
   - topic_metadata:
       name: /camera/camera_info
@@ -72,7 +72,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564
-    message_count: 640
+    message_count: 523
   - topic_metadata:
       name: /rsi/tcp_pose
       type: geometry_msgs/msg/PoseStamped
@@ -94,7 +94,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8
-    message_count: 637
+    message_count: 508
   compression_format: ''
   compression_mode: ''
   relative_file_paths:
@@ -102,10 +102,10 @@ rosbag2_bagfile_information:
   files:
   - path: localization_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 16900000000
+      nanoseconds_since_epoch: 9640000000
     duration:
-      nanoseconds: 19720000000
-    message_count: 1279
+      nanoseconds: 11740000000
+    message_count: 1033
   custom_data:
     weld.state: closed
   ros_distro: jazzy

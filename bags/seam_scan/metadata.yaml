@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 25920000000
+    nanoseconds: 25880000000
   starting_time:
-    nanoseconds_since_epoch: 6460000000
-  message_count: 2955
+    nanoseconds_since_epoch: 13140000000
+  message_count: 2894
   topics_with_message_count:
   - topic_metadata:
       name: /clock
@@ -28,7 +28,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564
-    message_count: 1282
+    message_count: 1262
   - topic_metadata:
       name: /rsi/tcp_pose
       type: geometry_msgs/msg/PoseStamped
@@ -50,7 +50,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8
-    message_count: 1416
+    message_count: 1263
   - topic_metadata:
       name: /scancontrol_pointcloud
       type: sensor_msgs/msg/PointCloud2
@@ -72,7 +72,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_9198cabf7da3796ae6fe19c4cb3bdd3525492988c70522628af5daa124bae2b5
-    message_count: 257
+    message_count: 369
   compression_format: ''
   compression_mode: ''
   relative_file_paths:
@@ -80,10 +80,10 @@ rosbag2_bagfile_information:
   files:
   - path: seam_scan_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 6460000000
+      nanoseconds_since_epoch: 13140000000
     duration:
-      nanoseconds: 25920000000
-    message_count: 2955
+      nanoseconds: 25880000000
+    message_count: 2894
   custom_data:
     weld.state: closed
   ros_distro: jazzy

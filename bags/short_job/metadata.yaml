@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 513720000001
+    nanoseconds: 464100000001
   starting_time:
-    nanoseconds_since_epoch: 6380000000
-  message_count: 7850
+    nanoseconds_since_epoch: 16380000000
+  message_count: 19597
   topics_with_message_count:
   - topic_metadata:
       name: /clock
@@ -28,7 +28,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564
-    message_count: 7221
+    message_count: 18776
   - topic_metadata:
       name: /job/status
       type: weld_interfaces/msg/JobStatus
@@ -50,7 +50,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_c46e81a291fd2059f7d9188457b45f61a4830b735f6fbe544aa938836760871e
-    message_count: 625
+    message_count: 811
   - topic_metadata:
       name: /localization/joints
       type: weld_interfaces/msg/JointLocationArray
@@ -94,7 +94,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_24ad6c2878d3a870524a34066a87ad2cdcd3b2e540e5560f61a1c8931fd084bb
-    message_count: 2
+    message_count: 6
   - topic_metadata:
       name: /planner/schedule
       type: weld_interfaces/msg/WeldSchedule
@@ -116,7 +116,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_aa3e5f078fece7c4bf85f4828ca65114b56f41c0df2a7dc4025733c88f85f3ab
-    message_count: 1
+    message_count: 3
   compression_format: ''
   compression_mode: ''
   relative_file_paths:
@@ -124,10 +124,10 @@ rosbag2_bagfile_information:
   files:
   - path: short_job_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 6380000000
+      nanoseconds_since_epoch: 16380000000
     duration:
-      nanoseconds: 513720000001
-    message_count: 7850
+      nanoseconds: 464100000001
+    message_count: 19597
   custom_data:
     weld.state: closed
   ros_distro: jazzy

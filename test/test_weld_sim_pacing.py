@@ -1,0 +1,74 @@
+"""The fast-mode lockstep: PaceGate, and the controller loop waiting on it."""
+import socket
+import time
+
+import pytest
+
+from weld_rsi_bridge.protocol import parse_datagram
+from weld_sim.pacing import PaceGate
+from weld_sim.rsi_robot import RsiRobot, RsiRobotLoop
+
+from test_weld_sim_robot_udp import START, config, sen
+
+
+def test_a_cycle_runs_only_within_every_horizon():
+    gate = PaceGate(timeout_s=5.0)
+    assert gate.allows(100.0, wall_s=0.0)            # nobody paces: free running
+    gate.update('sim_profiler', 10.0, wall_s=0.0)
+    gate.update('sim_camera', 12.0, wall_s=0.0)
+    assert gate.sources == ('sim_camera', 'sim_profiler')
+    assert gate.allows(10.0, wall_s=1.0)
+    assert not gate.allows(10.004, wall_s=1.0)       # the profiler is behind
+    gate.update('sim_profiler', 20.0, wall_s=1.0)
+    assert gate.allows(11.0, wall_s=1.0)
+    assert not gate.allows(12.5, wall_s=1.0)         # now the camera is
+    gate.update('sim_camera', 0.0, wall_s=1.0)       # its transfer stopped: released
+    assert gate.sources == ('sim_profiler',)
+    assert gate.allows(19.9, wall_s=1.0)
+    assert gate.dropped == []
+
+
+def test_a_silent_source_is_dropped_after_the_timeout():
+    gate = PaceGate(timeout_s=2.0)
+    gate.update('sim_profiler', 10.0, wall_s=0.0)
+    assert not gate.allows(11.0, wall_s=1.9)
+    assert gate.allows(11.0, wall_s=2.1)             # it crashed: the sim goes on
+    assert gate.dropped == ['sim_profiler'] and gate.sources == ()
+    gate.update('sim_profiler', 12.0, wall_s=3.0)    # and it joins again
+    assert not gate.allows(12.5, wall_s=3.0)
+
+
+def test_the_timeout_must_be_positive():
+    with pytest.raises(ValueError, match='timeout'):
+        PaceGate(timeout_s=0.0)
+
+
+def test_the_fast_mode_controller_waits_at_the_horizon():
+    gate = PaceGate(timeout_s=60.0)
+    robot = RsiRobot(config('relative'), START, 'relative')
+    start_s = robot.sim_time_s
+    gate.update('sensor', start_s + 0.021, wall_s=time.monotonic())   # five cycles of 4 ms on
+    pc = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    pc.bind(('127.0.0.1', 0))
+    pc.settimeout(0.5)
+    loop = RsiRobotLoop(robot, pc.getsockname(), fast_mode=True, fast_reply_timeout_s=0.3,
+                        bind_address=('127.0.0.1', 0), pace=gate.allows)
+    loop.start()
+    answered = []
+    try:
+        for _ in range(20):
+            try:
+                data, address = pc.recvfrom(4096)
+            except TimeoutError:
+                break                      # the controller waits: no datagram comes
+            ipoc = parse_datagram(data, 'Rob').ipoc
+            answered.append(ipoc)
+            pc.sendto(sen(ipoc), address)
+        assert len(answered) == 6          # cycles at sim times start .. start + 20 ms
+        assert robot.sim_time_s == pytest.approx(start_s + 0.024)
+        gate.update('sensor', start_s + 1.0, wall_s=time.monotonic())
+        data, _ = pc.recvfrom(4096)        # released: it cycles again
+        assert parse_datagram(data, 'Rob').ipoc == answered[-1] + 4
+    finally:
+        loop.stop()
+        pc.close()
