@@ -21,7 +21,9 @@ from weld_bringup.demo import CONFIG_DIR, DemoOptions, run_job
 from weld_scheduler.wps import load_procedure
 from weld_sim.scene import load_scene
 
-pytestmark = pytest.mark.slow
+# the whole job runs in the first test's fixture: 3-5 minutes idle, more on a loaded
+# machine, where sim time waits for the simulated sensors (weld_sim.pacing)
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(1800)]
 
 
 @pytest.fixture(scope='module')

@@ -2,9 +2,9 @@
 
 * :data:`SENSOR_QOS`: laser profiles (best effort, keep last 100: 50 ms of a
   2 kHz profiler, so that a subscriber's executor busy for a moment loses none;
-  rclpy's sensor-data profile keeps 5, which a loaded machine overran).
+  rclpy's sensor-data profile keeps 5).
 * :data:`LATEST_QOS`: a consumer of a high-rate stream that acts on its newest
-  sample only (the simulated welder and camera on the true TCP pose): best
+  sample only (the simulated camera on the true TCP pose): best
   effort, keep last 1, so that a busy executor never works through a backlog
   of stale poses.
 * :data:`LOCKSTEP_QOS`: a simulated device that paces sim time (weld_sim.pacing)
@@ -19,7 +19,7 @@
   ``qos_overrides./camera/image_raw.subscription.reliability:=best_effort``.
 * :data:`LATCHED_QOS`: latched state (calibration, joints, schedules, ground
   truth): reliable, transient local, depth 1, so a late subscriber still gets it.
-* :data:`COMMAND_QOS`: commands and sensor corrections: reliable, keep last 100,
+* :data:`COMMAND_QOS`: commands, sensor corrections and the sim's pace horizons: reliable, keep last 100,
   so none is dropped.
 * :data:`STATE_QOS`: high-rate state (TCP pose, robot state, job status):
   reliable, keep last 10.
