@@ -94,6 +94,7 @@ def run_job(options: DemoOptions, say=print) -> tuple[int, Path]:
     """
     import rclpy
     from weld_core.action_client import ThreadSafeActionClient
+    from weld_core.node_runner import MIN_THREADS
     from rclpy.executors import MultiThreadedExecutor
     from rclpy.parameter import Parameter
 
@@ -134,7 +135,10 @@ def run_job(options: DemoOptions, say=print) -> tuple[int, Path]:
         rclpy.init(context=context)
         node = rclpy.create_node('weld_demo', context=context,
                                  parameter_overrides=[Parameter('use_sim_time', value=True)])
-        executor = MultiThreadedExecutor(context=context)
+        # the recorder takes every topic of the cell: more threads than rclpy's CPU
+        # count, or a loaded machine leaves the last job status in its queue
+        executor = MultiThreadedExecutor(num_threads=max(MIN_THREADS, os.cpu_count() or 1),
+                                         context=context)
         executor.add_node(node)
         spin_thread = threading.Thread(target=executor.spin, daemon=True)
         spin_thread.start()
@@ -208,7 +212,7 @@ def run_job(options: DemoOptions, say=print) -> tuple[int, Path]:
     return (0 if ok else 1), run_dir
 
 
-def _wait_for_final_status(recorder, timeout_s: float = 15.0) -> bool:
+def _wait_for_final_status(recorder, timeout_s: float = 60.0) -> bool:
     """Wait until the bag holds a JobStatus in an end state (a loaded machine delays it)."""
     from rclpy.serialization import deserialize_message
     from weld_bringup.job import JobState

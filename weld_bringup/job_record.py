@@ -136,37 +136,47 @@ def _rsi_record(states: list, first_ns: int | None) -> RsiRecord | None:
                      malformed_packets=int(states[-1][1].malformed_packets))
 
 
-def _profile_clouds(bag_path: Path, results: list, profiles: list) -> dict[int, ProfileSample]:
-    """Pick, per joint, a valid profile near the middle of its measuring scan, with its cloud."""
-    wanted: dict[int, tuple[int, object]] = {}
+def _profile_clouds(bag_path: Path, results: list, profiles: list,
+                    candidates: int = 50) -> dict[int, ProfileSample]:
+    """Pick, per joint, a valid profile near the middle of its measuring scan, with its cloud.
+
+    The nearest profile whose cloud the bag holds wins (a recorder on a loaded
+    machine may have lost the cloud of the very nearest one).
+    """
+    wanted: dict[int, list[tuple[float, int, object]]] = {}
     for result in results:
         if not result.groove.confidence and not result.groove.thickness.samples:
             continue
         start = msg_to_point(result.groove.start_point)
         end = msg_to_point(result.groove.end_point)
         middle = 0.5 * (start + end)
-        best = None
+        near = []
         for profile in profiles:
             if not profile.valid:
                 continue
             distance = float(np.linalg.norm(msg_to_point(profile.seam_point) - middle))
-            if best is None or distance < best[0]:
-                best = (distance, profile)
-        if best is not None and best[0] < 20.0:
-            stamp = best[1].header.stamp
-            wanted[result.joint_sequence] = (stamp.sec * 1_000_000_000 + stamp.nanosec, best[1])
+            if distance < 20.0:
+                stamp = profile.header.stamp
+                near.append((distance, stamp.sec * 1_000_000_000 + stamp.nanosec, profile))
+        if near:
+            wanted[result.joint_sequence] = sorted(near, key=lambda item: item[0])[:candidates]
     if not wanted:
         return {}
-    by_stamp = {stamp: (sequence, profile) for sequence, (stamp, profile) in wanted.items()}
+    stamps = {stamp for near in wanted.values() for _, stamp, _ in near}
     cloud_type = import_message_type('sensor_msgs/msg/PointCloud2')
-    out = {}
+    clouds = {}
     for message in read_bag(bag_path, topics=[PROFILE_TOPIC]):
         cloud = deserialize_message(bytes(message.data), cloud_type)
         stamp = cloud.header.stamp.sec * 1_000_000_000 + cloud.header.stamp.nanosec
-        if stamp not in by_stamp:
+        if stamp in stamps:
+            clouds[stamp] = cloud
+    out = {}
+    for sequence, near in wanted.items():
+        found = next(((stamp, profile) for _, stamp, profile in near if stamp in clouds), None)
+        if found is None:
             continue
-        sequence, profile = by_stamp.pop(stamp)
-        x_mm, z_mm = pointcloud2_to_profile(cloud)
+        stamp, profile = found
+        x_mm, z_mm = pointcloud2_to_profile(clouds[stamp])
         out[sequence] = ProfileSample(
             x_mm=x_mm, z_mm=z_mm, seam_x_mm=profile.seam_x * 1e3, seam_z_mm=profile.seam_z * 1e3,
             features={'thickness_mm': profile.thickness * 1e3,
@@ -174,6 +184,4 @@ def _profile_clouds(bag_path: Path, results: list, profiles: list) -> dict[int, 
                       'root_gap_mm': profile.root_gap * 1e3,
                       'root_face_mm': profile.root_face * 1e3,
                       'confidence': profile.confidence})
-        if not by_stamp:
-            break
     return out

@@ -7,15 +7,27 @@ Each ``*_node.py`` ends with::
 
 which initialises rclpy, spins the node, and shuts down cleanly on Ctrl-C or an
 external shutdown, as ros2/demos does on the jazzy branch.
+
+Two guards for loaded machines: a multi-threaded node gets at least
+``MIN_THREADS`` threads (rclpy's default is the CPU count, 2 here, and a node
+whose action callback waits keeps one of them), and a message that rclpy
+fails to take under load (``RuntimeError: Unable to convert call argument``,
+ros/joint_state_publisher#117: the take returns nothing) costs that message,
+not the process.
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
+
+MIN_THREADS = 4
+#: What rclpy's pybind take raises when the take under load returned no message.
+_FAILED_TAKE = 'Unable to convert call argument'
 
 
 def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
@@ -30,11 +42,20 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
     """
     rclpy.init(args=args)
     node = None
-    executor = MultiThreadedExecutor() if multi_threaded else SingleThreadedExecutor()
+    executor = (MultiThreadedExecutor(num_threads=max(MIN_THREADS, os.cpu_count() or 1))
+                if multi_threaded else SingleThreadedExecutor())
     try:
         node = node_factory()
         executor.add_node(node)
-        executor.spin()
+        while True:
+            try:
+                executor.spin()
+                break
+            except RuntimeError as exc:
+                if _FAILED_TAKE not in str(exc):
+                    raise
+                node.get_logger().warning(f'a message was lost in rclpy\'s take under load '
+                                          f'({exc}); spinning on', throttle_duration_sec=5.0)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -13,7 +13,11 @@ In fast mode it paces the simulation (:mod:`weld_sim.pacing`): while its
 transfer is on it publishes on ``/sim/pace`` the sim time it can follow up
 to (the last pose rendered from, plus ``pace_lead_s``), so that sim time never
 outruns the rendering on a loaded machine; a zero horizon when the transfer
-stops.
+stops. Where the profiles' consumer answers each profile on
+``pace_answers_topic`` (laser_profiler's ``/laser/profile_features``), the
+horizon also waits for its answers (in a clean-clone CI run at load 10,
+without this, laser_profiler answered none of a re-scan's profiles for 140 s
+of sim time and then only the last 100, its queue's depth).
 
 Profile transfer can be switched as the scanCONTROL SDK's start/stop profile
 transfer does: service ``/scancontrol/profile_transfer`` (std_srvs/SetBool),
@@ -36,6 +40,7 @@ from weld_core.errors import WeldError
 from weld_core.node_runner import run_node
 from weld_core.pose_buffer import PoseBuffer
 from weld_core.qos import LATCHED_QOS, LOCKSTEP_QOS, SENSOR_QOS
+from weld_interfaces.msg import GrooveProfile
 from weld_sim.conversions import msg_to_deposits
 from weld_sim.node_common import PacePublisher, node_rng, pose_from_msg, start_sim_node
 from weld_sim.params import Param
@@ -53,6 +58,10 @@ class SimProfilerNode(Node):
                   2000.0),
             Param('pace_lead_s', 0.1, 'Sim time the controller may run ahead of the last '
                   'pose rendered from, s (the horizon on /sim/pace; 0: no pacing)', 0.0, 10.0,
+                  read_only=True),
+            Param('pace_answers_topic', '/laser/profile_features', 'Topic on which the '
+                  'profiles\' consumer answers each one (GrooveProfile, header stamp = the '
+                  'profile\'s): while answers come, sim time also waits for them (empty: no)',
                   read_only=True),
             Param('frame_id', 'scancontrol', 'Frame of the published profiles', read_only=True),
             Param('depth_noise_mm', 0.02, 'Depth noise standard deviation, mm', 0.0, 2.0,
@@ -75,6 +84,9 @@ class SimProfilerNode(Node):
         # the true poses since the last profile: each profile is rendered at its instant
         self._poses = PoseBuffer(max_extrapolation_s=0.0, capacity=10000)
         self._next_profile_s = math.nan
+        self._last_pose_s = -math.inf
+        self._last_rendered_s = -math.inf
+        self._answered_s: float | None = None   # the consumer's newest answer this transfer
         self._deposits = None
         self._pub = self.create_publisher(PointCloud2, '/scancontrol_pointcloud', SENSOR_QOS)
         self._pace = PacePublisher(self, values['pace_lead_s'])
@@ -83,6 +95,11 @@ class SimProfilerNode(Node):
         self.create_subscription(String, '/sim/deposits', self._on_deposits, LATCHED_QOS)
         self._transfer = bool(values['transfer_on_start'])
         self.create_service(SetBool, '/scancontrol/profile_transfer', self._on_transfer)
+        if values['pace_answers_topic']:
+            # the profiles' consumer (laser_profiler) answers each profile it measured:
+            # the cell must not outrun it either, or its queue overflows under load
+            self.create_subscription(GrooveProfile, values['pace_answers_topic'],
+                                     self._on_answer, SENSOR_QOS)
         self.add_post_set_parameters_callback(self._on_params)
         self.get_logger().info(f'scene {self.scene.name!r} ({len(self.scene.joints)} joints), '
                                f'{values["rate_hz"]:g} Hz, frame {self._frame!r}')
@@ -98,6 +115,7 @@ class SimProfilerNode(Node):
             return
         stamp_s = stamp_to_seconds(msg.header.stamp)
         self._poses.add(stamp_s, pose)
+        self._last_pose_s = stamp_s
         if not self._transfer:
             self._poses.discard_before(stamp_s)
             return
@@ -109,7 +127,25 @@ class SimProfilerNode(Node):
             self._render(self._next_profile_s)
             self._next_profile_s += self._period_s
         self._poses.discard_before(self._next_profile_s)
-        self._pace.processed(stamp_s)
+        self._pace.processed(self._caught_up_s())
+
+    def _on_answer(self, msg: GrooveProfile) -> None:
+        if not self._transfer or not math.isfinite(self._last_rendered_s):
+            return
+        stamp_s = stamp_to_seconds(msg.header.stamp)
+        self._answered_s = stamp_s if self._answered_s is None else max(self._answered_s,
+                                                                        stamp_s)
+        self._pace.processed(self._caught_up_s())
+
+    def _caught_up_s(self) -> float:
+        """Sim time up to which the rendering, and the consumer where it answers, have kept up.
+
+        A consumer behind the last profile holds it to its newest answer plus two
+        profile periods (one lost profile must not stall the cell).
+        """
+        if self._answered_s is None or self._answered_s >= self._last_rendered_s - 1e-6:
+            return self._last_pose_s
+        return min(self._last_pose_s, self._answered_s + 2.0 * self._period_s)
 
     def _render(self, stamp_s: float) -> None:
         sensor = self._poses.at(stamp_s) @ self._hand_laser
@@ -117,6 +153,7 @@ class SimProfilerNode(Node):
         self._pub.publish(profile_to_pointcloud2(profile.x_mm, profile.z_mm,
                                                  seconds_to_stamp(stamp_s), self._frame,
                                                  profile.intensity))
+        self._last_rendered_s = stamp_s
 
     def _on_deposits(self, msg: String) -> None:
         try:
@@ -127,6 +164,8 @@ class SimProfilerNode(Node):
     def _on_transfer(self, request, response):
         self._transfer = bool(request.data)
         self._next_profile_s = math.nan
+        self._last_rendered_s = -math.inf
+        self._answered_s = None
         if not self._transfer:
             self._pace.release()     # sim time no longer waits for the rendering
         response.success = True
