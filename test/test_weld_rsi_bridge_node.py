@@ -124,7 +124,11 @@ def test_nodes_in_process_fast_mode(ros_context):
         target = (370.0, 180.0, 160.0, 3.0, 88.0, 0.0)
         result = client.goal(target)
         assert result.success, result.message
-        time.sleep(0.2)
+        # the true pose arrives over DDS a few cycles after the result on a loaded machine
+        deadline = time.monotonic() + 5.0
+        while truth_pose(client).translation_error_mm(Pose.from_kuka(*target)) >= 0.01 \
+                and time.monotonic() < deadline:
+            time.sleep(0.05)
         truth = truth_pose(client)
         assert truth.translation_error_mm(Pose.from_kuka(*target)) < 0.01
         assert truth.rotation_error_deg(Pose.from_kuka(*target)) < 0.01
@@ -187,7 +191,10 @@ def test_nodes_in_process_fast_mode(ros_context):
         while sim.robot.active and time.monotonic() < deadline:
             time.sleep(0.02)
         assert not sim.robot.active and 'stop signal' in sim.robot.stop_reason
-        time.sleep(0.5)
+        # /sim/rsi_status comes at 5 Hz of a node that may wait for a loaded CPU
+        deadline = time.monotonic() + 5.0
+        while client.status.get('active') is not False and time.monotonic() < deadline:
+            time.sleep(0.05)
         assert client.status.get('active') is False
     finally:
         spinner.stop()
