@@ -143,7 +143,8 @@ class SimRobotNode(Node):
         was = self.pace_gate.sources
         self.pace_gate.update(msg.frame_id, stamp_to_seconds(msg.stamp), time.monotonic())
         if msg.frame_id not in was and msg.frame_id in self.pace_gate.sources:
-            self.get_logger().info(f'sim time now paced by {msg.frame_id!r} as well')
+            self.get_logger().info(f'sim time now waits for {msg.frame_id!r} too '
+                                   f'(pacing: {", ".join(self.pace_gate.sources)})')
 
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         for parameter in parameters:
