@@ -2,7 +2,7 @@
 
 import os
 import shutil
-import time
+from types import SimpleNamespace
 
 import pytest
 import yaml
@@ -11,6 +11,7 @@ from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 from std_msgs.msg import String
 
+from weld_bringup import bag as bag_module
 from weld_bringup.bag import (METADATA_VERSION, BagCorruptError, BagError, BagMessage, BagWriter,
                               MessageDefinitions, bag_info, make_qos, playback_qos, read_bag,
                               reindex, write_messages)
@@ -94,14 +95,18 @@ def test_bag_written_by_rosbags_own_writer_is_read(tmp_path):
     assert data == [f'x{i}' for i in range(7)]
 
 
-def test_splits_into_finished_files_that_rosbags_reads_while_recording(tmp_path):
+def test_splits_into_finished_files_that_rosbags_reads_while_recording(tmp_path, monkeypatch):
+    # the writer's wall clock, 7 ms per message: files of 9, 8 and 8 messages
+    # finished and 5 streaming, whatever the machine's load
+    clock_s = [0.0]
+    monkeypatch.setattr(bag_module, 'time', SimpleNamespace(monotonic=lambda: clock_s[0]))
     path = tmp_path / 'live'
     writer = BagWriter(path, split_s=0.05, flush_s=0.01)
     writer.open()
     writer.add_topic('/chatter', 'std_msgs/msg/String', [make_qos()])
-    for message in _strings(30):
+    for i, message in enumerate(_strings(30)):
+        clock_s[0] = 0.007 * i
         writer.write(message.topic, message.stamp_ns, message.data)
-        time.sleep(0.005)
     writer.flush()
     # the recorder is still running: what is on disk is already a valid bag
     snapshot = tmp_path / 'snapshot'
@@ -111,7 +116,7 @@ def test_splits_into_finished_files_that_rosbags_reads_while_recording(tmp_path)
     info = bag_info(snapshot)
     assert info.state == 'recovered'
     assert info.message_count == 30          # finished files + the streamed unfinished one
-    assert finished < 30                     # rosbags sees the finished files only...
+    assert finished == 25                    # rosbags sees the finished files only...
     assert reindex(snapshot).message_count == 30
     with Reader(snapshot) as reader:         # ...until reindex makes it whole
         assert reader.message_count == 30

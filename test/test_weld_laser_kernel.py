@@ -70,3 +70,21 @@ def test_batch_equals_single_profiles():
         batch.column('kind')
     with pytest.raises(ProfileInputError):
         extract_profile_batch(np.zeros((2, 5)), np.zeros((2, 6)))
+
+
+@pytest.mark.skipif(not hasattr(pk.extract_into, 'signatures'), reason='NUMBA_DISABLE_JIT set')
+def test_warm_up_compiles_every_signature_a_scan_uses():
+    # a re-scan's first profile (with a reference groove) once compiled a second
+    # signature of the kernel: minutes at load on a fresh clone, with the GIL held,
+    # and the whole laser_profiler node frozen
+    from weld_laser.profile_features import warm_up
+    warm_up()
+    compiled = (len(pk.extract_into.signatures), len(pk.extract_batch_into.signatures))
+    x = np.linspace(-30.0, 30.0, 200)
+    z = 250.0 + np.where(np.abs(x) < 8.0, 6.0 - 0.5 * np.abs(x), 0.0)
+    for reference in (None, VGroove(12.0, 80.0, 1.0, 1.5)):
+        extract_profile_features(x, z, reference=reference)
+        extract_profile_batch(x[None, :], z[None, :], reference=reference)
+        extract_profile_features(list(x), list(z), reference=reference)
+    assert (len(pk.extract_into.signatures), len(pk.extract_batch_into.signatures)) == compiled
+    assert compiled == (1, 1)

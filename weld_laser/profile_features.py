@@ -253,6 +253,9 @@ def _kernel_params(params: ExtractionParams | None, reference: VGroove | None) -
         return v
     v = v.copy()
     v[pk.P_REF_THICK] = reference.thickness_mm
+    # read-only like the cached vector: numba types a writable array differently,
+    # and a second signature is a second compile (minutes under load, holding the GIL)
+    v.setflags(write=False)
     return v
 
 
@@ -392,7 +395,13 @@ def extract_profile_batch(x_mm: np.ndarray, z_mm: np.ndarray,
 
 
 def warm_up() -> None:
-    """Compile (or load from the cache) the kernel: call at node start, not on a profile."""
+    """Compile (or load from the cache) the kernel: call at node start, not on a profile.
+
+    Both entry points, with and without a reference groove, so that no
+    profile of a scan or re-scan waits for a compile.
+    """
     x = np.linspace(-50.0, 50.0, 64)
-    extract_profile_features(x, np.full_like(x, 250.0))
-    extract_profile_batch(x[None, :], np.full((1, x.size), 250.0))
+    reference = VGroove(10.0, 90.0, 2.0, 2.0)
+    for groove in (None, reference):
+        extract_profile_features(x, np.full_like(x, 250.0), reference=groove)
+        extract_profile_batch(x[None, :], np.full((1, x.size), 250.0), reference=groove)
