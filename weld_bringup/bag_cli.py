@@ -195,6 +195,9 @@ def cmd_play(args: argparse.Namespace) -> int:
         if player.error is not None:
             print(f'weld bag play: error: {player.error}', file=sys.stderr)
             return 1
+        if not player.wait_for_delivery(timeout_s=10.0):
+            print('weld bag play: warning: not every reliable subscriber acknowledged the '
+                  'last messages within 10 s', file=sys.stderr)
         print(f'published {player.published} messages', flush=True)
         return 0
     except BagError as error:

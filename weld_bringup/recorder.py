@@ -17,6 +17,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
                        ReliabilityPolicy)
@@ -301,6 +302,28 @@ class BagPlayer:
                 return True
             time.sleep(0.05)
         return all(p.get_subscription_count() > 0 for p in self._publishers.values())
+
+    def wait_for_delivery(self, timeout_s: float) -> bool:
+        """Wait until the reliable subscribers have acknowledged every message played.
+
+        A process that exits right after playing would otherwise take the
+        unacknowledged messages with it (DDS drops a deleted writer's history).
+
+        Args:
+            timeout_s: Longest wait over all topics, s.
+
+        Returns:
+            True if everything was acknowledged (best-effort topics always are).
+        """
+        deadline = time.monotonic() + timeout_s
+        publishers = list(self._publishers.values())
+        if self._clock is not None:
+            publishers.append(self._clock)
+        for publisher in publishers:
+            remaining_ns = max(int((deadline - time.monotonic()) * _NS), 0)
+            if not publisher.wait_for_all_acked(Duration(nanoseconds=remaining_ns)):
+                return False
+        return True
 
     def start(self, delay_s: float = 0.0) -> None:
         """Start playing in a background thread after ``delay_s`` seconds."""

@@ -210,8 +210,11 @@ class TouchSensingNode(Node):
                 goal_handle.succeed()
             else:
                 goal_handle.abort()
-        log = self.get_logger().info if result.success else self.get_logger().error
-        log(f'touch sensing: {result.message}')
+        # one call site per severity: rclpy refuses a call site whose severity changes
+        if result.success:
+            self.get_logger().info(f'touch sensing: {result.message}')
+        else:
+            self.get_logger().error(f'touch sensing failed: {result.message}')
         return result
 
     def _run(self, goal_handle, result: TouchSense.Result) -> None:
