@@ -31,7 +31,7 @@ from std_srvs.srv import Trigger
 from weld_core.conversions import ConversionError, msg_to_pose, msg_to_vector, seconds_to_stamp
 from weld_core.errors import WeldError
 from weld_core.node_runner import run_node
-from weld_core.parameters import declare_ranged
+from weld_core.parameters import Param, declare
 from weld_core.qos import COMMAND_QOS, STATE_QOS
 from weld_core.units import MM_PER_M
 from weld_interfaces.action import MoveLinear
@@ -47,21 +47,66 @@ from weld_rsi_bridge.loop_process import RsiLoopProcess
 DEFAULT_CONFIG = str(Path(__file__).resolve().parents[1] / 'config' / 'rsi' / 'sim' /
                      'RSI_EthernetConfig_relative.xml')
 
-# name: (default, description, (min, max) or None, read_only)
-_LIMIT_PARAMETERS = {
-    'max_step_translation_mm': (1.0, 'largest commanded translation in one RSI cycle, mm', (0.001, 10.0)),
-    'max_step_rotation_deg': (0.5, 'largest commanded rotation in one RSI cycle, deg', (0.0001, 5.0)),
-    'max_speed_mm_s': (250.0, 'highest move speed accepted, mm/s', (0.1, 2000.0)),
-    'max_acceleration_mm_s2': (2000.0, 'highest move acceleration accepted, mm/s^2', (1.0, 20000.0)),
-    'max_weave_width_mm': (20.0, 'widest weave accepted (peak to peak), mm', (0.0, 100.0)),
-    'max_weave_frequency_hz': (10.0, 'fastest weave accepted, Hz', (0.0, 50.0)),
-    'correction_rate_mm_s': (20.0, 'rate at which sensor corrections are applied, mm/s', (0.01, 500.0)),
-    'correction_rate_deg_s': (10.0, 'rate at which rotational sensor corrections are applied, deg/s',
-                              (0.01, 200.0)),
-    'max_total_correction_mm': (50.0, 'largest cumulative sensor correction, mm', (0.0, 1000.0)),
-    'max_total_correction_deg': (15.0, 'largest cumulative rotational sensor correction, deg',
-                                 (0.0, 180.0)),
-}
+# the safety limits: changeable at run time while no move executes
+_LIMIT_PARAMETERS = (
+    Param('max_step_translation_mm', 1.0, 'largest commanded translation in one RSI cycle, mm',
+          0.001, 10.0),
+    Param('max_step_rotation_deg', 0.5, 'largest commanded rotation in one RSI cycle, deg',
+          0.0001, 5.0),
+    Param('max_speed_mm_s', 250.0, 'highest move speed accepted, mm/s', 0.1, 2000.0),
+    Param('max_acceleration_mm_s2', 2000.0, 'highest move acceleration accepted, mm/s^2',
+          1.0, 20000.0),
+    Param('max_weave_width_mm', 20.0, 'widest weave accepted (peak to peak), mm', 0.0, 100.0),
+    Param('max_weave_frequency_hz', 10.0, 'fastest weave accepted, Hz', 0.0, 50.0),
+    Param('correction_rate_mm_s', 20.0, 'rate at which sensor corrections are applied, mm/s',
+          0.01, 500.0),
+    Param('correction_rate_deg_s', 10.0,
+          'rate at which rotational sensor corrections are applied, deg/s', 0.01, 200.0),
+    Param('max_total_correction_mm', 50.0, 'largest cumulative sensor correction, mm',
+          0.0, 1000.0),
+    Param('max_total_correction_deg', 15.0, 'largest cumulative rotational sensor correction, deg',
+          0.0, 180.0),
+)
+_LIMIT_NAMES = tuple(p.name for p in _LIMIT_PARAMETERS)
+
+
+def _parameters() -> list[Param]:
+    """The node's parameters (see the module docstring)."""
+    return [
+        Param('rsi_config', DEFAULT_CONFIG, 'path of the RSI_EthernetConfig.xml the controller '
+              'uses', read_only=True),
+        Param('correction_mode', 'relative', 'RSI_ON mode of the KRL program: relative or '
+              'absolute', read_only=True),
+        Param('robot_ip', '', "the controller's IP; empty: lock onto the first sender",
+              read_only=True),
+        Param('bind_ip', '0.0.0.0', 'local address to listen on', read_only=True),
+        Param('port', -1, 'local UDP port; -1: PORT of rsi_config, 0: any free port',
+              -1, 65535, read_only=True),
+        Param('cycle_ms', 4, 'RSI cycle: 4 (#IPO_FAST) or 12 (#IPO), ms', 4, 12, read_only=True),
+        Param('stop_signal', 'Stop', 'RECEIVE field that carries the RSI stop signal',
+              read_only=True),
+        Param('watchdog_ms', 100, 'silence after which the robot counts as disconnected, ms',
+              8, 10000),
+        Param('ros_timeout_s', 3.0, 'heartbeat silence of this node after which the RSI thread '
+              'sends the stop signal, s (0: off)', 0.0, 60.0),
+        Param('pose_publish_every_n', 1, 'publish /rsi/tcp_pose every N RSI cycles',
+              1, 1000, read_only=True),
+        Param('rt_priority', 50, 'SCHED_FIFO priority of the RSI loop process, 1..99 (0: normal '
+              'scheduling); needs CAP_SYS_NICE or an rtprio limit, else it runs normally and '
+              'logs so', 0, 99, read_only=True),
+        Param('stamp_from_ipoc', False, 'stamp messages with IPOC / 1000 s instead of the node '
+              "clock: in fast mode sim_robot's IPOC is its sim time in ms, so the bridge needs "
+              'no /clock subscription (run it with use_sim_time false)', read_only=True),
+        Param('state_rate_hz', 20.0, 'rate of /rsi/state, Hz (wall clock)', 0.1, 250.0,
+              read_only=True),
+        Param('rotation_speed_deg_s', 60.0, 'highest orientation speed of moves, deg/s',
+              0.1, 720.0, read_only=True),
+        Param('workspace_min_mm', [-600.0, -600.0, -100.0],
+              'lower corner of the allowed TCP box in base, mm'),
+        Param('workspace_max_mm', [600.0, 600.0, 700.0],
+              'upper corner of the allowed TCP box in base, mm'),
+        *_LIMIT_PARAMETERS,
+    ]
 
 
 class RsiBridgeNode(Node):
@@ -70,7 +115,7 @@ class RsiBridgeNode(Node):
     def __init__(self, **kwargs) -> None:
         """Create the node; ``kwargs`` go to :class:`rclpy.node.Node` (context, parameter_overrides)."""
         super().__init__('rsi_bridge', **kwargs)
-        self._declare_parameters()
+        declare(self, _parameters())
         config_path = self.get_parameter('rsi_config').value
         config = load_rsi_config(config_path)
         cycle_ms = self.get_parameter('cycle_ms').value
@@ -125,48 +170,8 @@ class RsiBridgeNode(Node):
 
     # --- parameters ---------------------------------------------------------------
 
-    def _declare_parameters(self) -> None:
-        def declare(name, default, description, read_only=False, value_range=None):
-            declare_ranged(self, name, default, description, read_only, value_range)
-
-        declare('rsi_config', DEFAULT_CONFIG, 'path of the RSI_EthernetConfig.xml the controller uses',
-                read_only=True)
-        declare('correction_mode', 'relative', 'RSI_ON mode of the KRL program: relative or absolute',
-                read_only=True)
-        declare('robot_ip', '', "the controller's IP; empty: lock onto the first sender",
-                read_only=True)
-        declare('bind_ip', '0.0.0.0', 'local address to listen on', read_only=True)
-        declare('port', -1, 'local UDP port; -1: PORT of rsi_config, 0: any free port',
-                read_only=True, value_range=(-1, 65535))
-        declare('cycle_ms', 4, 'RSI cycle: 4 (#IPO_FAST) or 12 (#IPO), ms', read_only=True,
-                value_range=(4, 12))
-        declare('stop_signal', 'Stop', 'RECEIVE field that carries the RSI stop signal',
-                read_only=True)
-        declare('watchdog_ms', 100, 'silence after which the robot counts as disconnected, ms',
-                value_range=(8, 10000))
-        declare('ros_timeout_s', 3.0, 'heartbeat silence of this node after which the RSI thread '
-                'sends the stop signal, s (0: off)', value_range=(0.0, 60.0))
-        declare('pose_publish_every_n', 1, 'publish /rsi/tcp_pose every N RSI cycles',
-                read_only=True, value_range=(1, 1000))
-        declare('rt_priority', 50, 'SCHED_FIFO priority of the RSI loop process, 1..99 (0: normal '
-                'scheduling); needs CAP_SYS_NICE or an rtprio limit, else it runs normally and '
-                'logs so', read_only=True, value_range=(0, 99))
-        declare('stamp_from_ipoc', False, 'stamp messages with IPOC / 1000 s instead of the node '
-                "clock: in fast mode sim_robot's IPOC is its sim time in ms, so the bridge needs "
-                'no /clock subscription (run it with use_sim_time false)', read_only=True)
-        declare('state_rate_hz', 20.0, 'rate of /rsi/state, Hz (wall clock)', read_only=True,
-                value_range=(0.1, 250.0))
-        declare('rotation_speed_deg_s', 60.0, 'highest orientation speed of moves, deg/s',
-                read_only=True, value_range=(0.1, 720.0))
-        declare('workspace_min_mm', [-600.0, -600.0, -100.0],
-                'lower corner of the allowed TCP box in base, mm')
-        declare('workspace_max_mm', [600.0, 600.0, 700.0],
-                'upper corner of the allowed TCP box in base, mm')
-        for name, (default, description, value_range) in _LIMIT_PARAMETERS.items():
-            declare(name, default, description, value_range=value_range)
-
     def _limits_from_parameters(self, override: dict | None = None) -> SafetyLimits:
-        values = {name: self.get_parameter(name).value for name in _LIMIT_PARAMETERS}
+        values = {name: self.get_parameter(name).value for name in _LIMIT_NAMES}
         values['workspace_min_mm'] = tuple(self.get_parameter('workspace_min_mm').value)
         values['workspace_max_mm'] = tuple(self.get_parameter('workspace_max_mm').value)
         values.update(override or {})
@@ -175,7 +180,7 @@ class RsiBridgeNode(Node):
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         override = {}
         for p in parameters:
-            if p.name in _LIMIT_PARAMETERS:
+            if p.name in _LIMIT_NAMES:
                 override[p.name] = float(p.value)
             elif p.name in ('workspace_min_mm', 'workspace_max_mm'):
                 value = tuple(float(v) for v in p.value)

@@ -34,7 +34,7 @@ from std_srvs.srv import Trigger
 
 from weld_core.conversions import seconds_to_stamp, stamp_to_seconds
 from weld_core.node_runner import run_node
-from weld_core.parameters import declare_ranged
+from weld_core.parameters import Param, declare
 from weld_core.qos import CLOCK_QOS, COMMAND_QOS, LATCHED_QOS, STATE_QOS
 from weld_rsi_bridge.conversions import frame_to_stamped
 from weld_rsi_bridge.protocol import load_rsi_config
@@ -47,14 +47,60 @@ DEFAULT_CONFIG = str(Path(__file__).resolve().parents[1] / 'config' / 'rsi' / 's
 DEFAULT_START = [350.0, 200.0, 150.0, 0.0, 90.0, 0.0]
 
 
+def _parameters() -> list[Param]:
+    """The node's parameters: all read-only but max_real_time_factor."""
+    return [
+        Param('rsi_config', DEFAULT_CONFIG, 'RSI_EthernetConfig.xml of the controller',
+              read_only=True),
+        Param('correction_mode', 'relative', 'RSI_ON mode: relative or absolute', read_only=True),
+        Param('cycle_ms', 4, 'RSI cycle, ms: 4 (#IPO_FAST) or 12 (#IPO)', 4, 12, read_only=True),
+        Param('fast_mode', False, 'next datagram as soon as the reply is in; publish /clock',
+              read_only=True),
+        Param('fast_reply_timeout_ms', 50.0, 'fast mode: wait for a reply before counting the '
+              'cycle late, ms', 1.0, 1000.0, read_only=True),
+        Param('max_real_time_factor', 0.0, 'fast mode: cap of sim time / wall time (0: none)',
+              0.0, 1000.0),
+        Param('start_pose', DEFAULT_START, 'TCP pose where RSI starts: X, Y, Z mm, A, B, C deg',
+              read_only=True),
+        Param('tool_x_mm', 150.0, 'flange to TCP along flange X (kinematic model), mm',
+              0.0, 500.0, read_only=True),
+        Param('joints_every_n_cycles', 1, 'update AIPos (inverse kinematics) every N moving '
+              'cycles; RIst is exact every cycle', 1, 1000, read_only=True),
+        Param('timeout_cycles', 100, 'late cycles in a row that stop RSI (KSS29002)',
+              1, 100000, read_only=True),
+        Param('max_offset_mm', 1000.0, 'correction limit: total offset per axis from the RSI '
+              'start, mm', 0.0, 5000.0, read_only=True),
+        Param('max_offset_deg', 90.0, 'correction limit: total rotation from the RSI start, deg',
+              0.0, 180.0, read_only=True),
+        Param('max_step_mm', 2.0, 'correction limit: translation in one cycle, mm',
+              0.0, 100.0, read_only=True),
+        Param('max_step_deg', 1.0, 'correction limit: rotation in one cycle, deg',
+              0.0, 90.0, read_only=True),
+        Param('pc_ip', '', "override of the config's IP_NUMBER (empty: use it)", read_only=True),
+        Param('pc_port', 0, "override of the config's PORT (0: use it)", 0, 65535,
+              read_only=True),
+        Param('clock_every_n_cycles', 1, 'fast mode: publish /clock every N cycles',
+              1, 1000, read_only=True),
+        Param('pose_every_n_cycles', 1, 'publish /sim/tcp_pose_true every N cycles',
+              1, 1000, read_only=True),
+        Param('rt_priority', 0, 'SCHED_FIFO priority of the controller thread, 1..99 (0: normal '
+              'scheduling); where not permitted it runs normally and logs so', 0, 99,
+              read_only=True),
+        Param('pace_timeout_s', 5.0, 'fast mode: wall time a simulated sensor on /sim/pace may '
+              'hold sim time without a new horizon before it is dropped, s', 0.1, 600.0,
+              read_only=True),
+        Param('sim_start_time_s', 1.0, 'fast mode: sim time at the first cycle, s',
+              0.0, 1.0e9, read_only=True),
+    ]
+
+
 class SimRobotNode(Node):
     """The simulated RSI controller as a node (see the module docstring)."""
 
     def __init__(self, **kwargs) -> None:
         """Create the node; ``kwargs`` go to :class:`rclpy.node.Node` (context, parameter_overrides)."""
         super().__init__('sim_robot', **kwargs)
-        self._declare_parameters()
-        p = {name: self.get_parameter(name).value for name in self._declared_names}
+        p = declare(self, _parameters())
         config = load_rsi_config(p['rsi_config'])
         if len(p['start_pose']) != 6:
             raise ValueError('parameter start_pose needs 6 values: X, Y, Z mm, A, B, C deg')
@@ -93,51 +139,6 @@ class SimRobotNode(Node):
             f'simulated KUKA controller sending to {address[0]}:{address[1]} from port '
             f'{self.loop.address[1]} ({p["correction_mode"]}, {p["cycle_ms"]} ms, '
             f'{"fast mode" if self._fast else "real time"}), RSI started at {p["start_pose"]}')
-
-    def _declare_parameters(self) -> None:
-        self._declared_names = []
-
-        def declare(name, default, description, read_only=True, value_range=None):
-            declare_ranged(self, name, default, description, read_only, value_range)
-            self._declared_names.append(name)
-
-        declare('rsi_config', DEFAULT_CONFIG, 'RSI_EthernetConfig.xml of the controller')
-        declare('correction_mode', 'relative', 'RSI_ON mode: relative or absolute')
-        declare('cycle_ms', 4, 'RSI cycle, ms: 4 (#IPO_FAST) or 12 (#IPO)', value_range=(4, 12))
-        declare('fast_mode', False, 'next datagram as soon as the reply is in; publish /clock')
-        declare('fast_reply_timeout_ms', 50.0, 'fast mode: wait for a reply before counting the '
-                'cycle late, ms', value_range=(1.0, 1000.0))
-        declare('max_real_time_factor', 0.0, 'fast mode: cap of sim time / wall time (0: none)',
-                read_only=False, value_range=(0.0, 1000.0))
-        declare('start_pose', DEFAULT_START, 'TCP pose where RSI starts: X, Y, Z mm, A, B, C deg')
-        declare('tool_x_mm', 150.0, 'flange to TCP along flange X (kinematic model), mm',
-                value_range=(0.0, 500.0))
-        declare('joints_every_n_cycles', 1, 'update AIPos (inverse kinematics) every N moving '
-                'cycles; RIst is exact every cycle', value_range=(1, 1000))
-        declare('timeout_cycles', 100, 'late cycles in a row that stop RSI (KSS29002)',
-                value_range=(1, 100000))
-        declare('max_offset_mm', 1000.0, 'correction limit: total offset per axis from the RSI '
-                'start, mm', value_range=(0.0, 5000.0))
-        declare('max_offset_deg', 90.0, 'correction limit: total rotation from the RSI start, deg',
-                value_range=(0.0, 180.0))
-        declare('max_step_mm', 2.0, 'correction limit: translation in one cycle, mm',
-                value_range=(0.0, 100.0))
-        declare('max_step_deg', 1.0, 'correction limit: rotation in one cycle, deg',
-                value_range=(0.0, 90.0))
-        declare('pc_ip', '', "override of the config's IP_NUMBER (empty: use it)")
-        declare('pc_port', 0, "override of the config's PORT (0: use it)", value_range=(0, 65535))
-        declare('clock_every_n_cycles', 1, 'fast mode: publish /clock every N cycles',
-                value_range=(1, 1000))
-        declare('pose_every_n_cycles', 1, 'publish /sim/tcp_pose_true every N cycles',
-                value_range=(1, 1000))
-        declare('rt_priority', 0, 'SCHED_FIFO priority of the controller thread, 1..99 (0: normal '
-                'scheduling); where not permitted it runs normally and logs so',
-                value_range=(0, 99))
-        declare('pace_timeout_s', 5.0, 'fast mode: wall time a simulated sensor on /sim/pace may '
-                'hold sim time without a new horizon before it is dropped, s',
-                value_range=(0.1, 600.0))
-        declare('sim_start_time_s', 1.0, 'fast mode: sim time at the first cycle, s',
-                value_range=(0.0, 1.0e9))
 
     def _on_pace(self, msg: Header) -> None:
         was = self.pace_gate.sources
