@@ -23,8 +23,7 @@ import time
 import numpy as np
 from action_msgs.msg import GoalStatus
 from geometry_msgs.msg import Vector3
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
@@ -36,6 +35,7 @@ from weld_core.conversions import msg_to_point, msg_to_pose, pose_to_msg, pose_t
 from weld_core.frames import Pose
 from weld_core.action_client import ThreadSafeActionClient
 from weld_core.node_runner import run_node
+from weld_core.parameters import Param, declare
 from weld_core.qos import RECORD_QOS, STATE_QOS
 from weld_interfaces.action import MoveLinear, RunJob, ScanSeam, TouchSense
 from weld_interfaces.msg import JobStatus, JointResult, RobotState
@@ -47,10 +47,6 @@ MM = 1e-3  # metres per millimetre
 
 class JobAborted(Exception):
     """The job was cancelled or stopped by the operator."""
-
-
-def _float_range(low: float, high: float) -> list[FloatingPointRange]:
-    return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
 
 
 class Sequencer(Node):
@@ -89,28 +85,21 @@ class Sequencer(Node):
     def __init__(self, **kwargs) -> None:
         """Create the node; ``kwargs`` go to :class:`rclpy.node.Node` (e.g. ``context``)."""
         super().__init__('sequencer', **kwargs)
-        for name, (default, low, high, text) in self._FLOAT_PARAMETERS.items():
-            self.declare_parameter(name, default, ParameterDescriptor(
-                description=text, floating_point_range=_float_range(low, high)))
-        self.declare_parameter(
-            'capture_poses', [300.0, 160.0, 20.0, 0.0, 89.0, 0.0],
-            ParameterDescriptor(description='TCP poses from which the camera looks for joints, '
-                                            'six values each: X, Y, Z (mm), A, B, C (deg) in '
-                                            'base; joints seen from several are merged.'))
-        self.declare_parameter('merge_tolerance_mm', 10.0, ParameterDescriptor(
-            description='Two sightings of one sequence number farther apart than this are '
-                        'two markers with the same number: an error, mm.',
-            floating_point_range=_float_range(0.5, 100.0)))
-        self.declare_parameter('procedure_file', '', ParameterDescriptor(
-            description='WPS YAML for the planner (empty: the planner default).'))
-        self.declare_parameter('continue_on_joint_fault', True, ParameterDescriptor(
-            description='Go on with the next joint when one fails before welding.'))
-        self.declare_parameter('capture_attempts', 2, ParameterDescriptor(
-            description='Localisation tries per capture pose before the view is given up.',
-            integer_range=[IntegerRange(from_value=1, to_value=5, step=1)]))
-        self.declare_parameter('max_joints', 20, ParameterDescriptor(
-            description='Most joints one job welds.',
-            integer_range=[IntegerRange(from_value=1, to_value=100, step=1)]))
+        declare(self, [Param(name, default, text, low, high)
+                       for name, (default, low, high, text) in self._FLOAT_PARAMETERS.items()] + [
+            Param('capture_poses', [300.0, 160.0, 20.0, 0.0, 89.0, 0.0],
+                  'TCP poses from which the camera looks for joints, six values each: X, Y, Z '
+                  '(mm), A, B, C (deg) in base; joints seen from several are merged.'),
+            Param('merge_tolerance_mm', 10.0, 'Two sightings of one sequence number farther '
+                  'apart than this are two markers with the same number: an error, mm.',
+                  0.5, 100.0),
+            Param('procedure_file', '', 'WPS YAML for the planner (empty: the planner default).'),
+            Param('continue_on_joint_fault', True,
+                  'Go on with the next joint when one fails before welding.'),
+            Param('capture_attempts', 2,
+                  'Localisation tries per capture pose before the view is given up.', 1, 5),
+            Param('max_joints', 20, 'Most joints one job welds.', 1, 100),
+        ])
         self.add_on_set_parameters_callback(self._check_parameters)
 
         self._group = ReentrantCallbackGroup()

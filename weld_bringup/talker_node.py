@@ -6,11 +6,12 @@ and ``weld topic echo`` are tested against it.
 
 from __future__ import annotations
 
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from std_msgs.msg import String
 
 from weld_core.node_runner import run_node
+from weld_core.parameters import Param, declare
 from weld_core.qos import STATE_QOS
 
 
@@ -19,15 +20,13 @@ class Talker(Node):
 
     def __init__(self) -> None:
         super().__init__('talker')
-        self.declare_parameter('rate_hz', 10.0, ParameterDescriptor(
-            description='Publication rate, Hz.', read_only=True,
-            floating_point_range=[FloatingPointRange(from_value=0.1, to_value=1000.0, step=0.0)]))
-        self.declare_parameter('text', 'weld cell alive', ParameterDescriptor(
-            description='Text published before the counter.'))
+        rate_hz = declare(self, [
+            Param('rate_hz', 10.0, 'Publication rate, Hz.', 0.1, 1000.0, read_only=True),
+            Param('text', 'weld cell alive', 'Text published before the counter.'),
+        ])['rate_hz']
         self.add_on_set_parameters_callback(self._check_parameters)
         self._publisher = self.create_publisher(String, 'chatter', STATE_QOS)
         self._count = 0
-        rate_hz = self.get_parameter('rate_hz').value
         self._timer = self.create_timer(1.0 / rate_hz, self._publish)
         self.get_logger().info(f'publishing /chatter at {rate_hz:g} Hz')
 
