@@ -30,8 +30,7 @@ from pathlib import Path as FilePath
 import numpy as np
 import rclpy.logging
 import yaml
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
@@ -47,6 +46,7 @@ from weld_core.frames import Pose
 from weld_core.groove import VGroove
 from weld_core.action_client import ThreadSafeActionClient
 from weld_core.node_runner import run_node
+from weld_core.parameters import Param, declare
 from weld_core.qos import LATCHED_QOS, SENSOR_QOS, STATE_QOS
 from weld_interfaces.action import MoveLinear, ScanSeam
 from weld_interfaces.msg import GrooveProfile
@@ -57,10 +57,6 @@ from weld_laser.seam_scan import (PoseBuffer, PoseInterpolationError, SeamScanEr
                                   measured_groove, tag_profile, thin_profiles)
 
 MM = 1e-3
-
-
-def _float_range(low: float, high: float) -> list[FloatingPointRange]:
-    return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
 
 
 class LaserProfilerNode(Node):
@@ -115,56 +111,40 @@ class LaserProfilerNode(Node):
 
     # --- parameters --------------------------------------------------------------
     def _declare_parameters(self) -> None:
-        d = self.declare_parameter
         default_file = _config_dir() / 'cell' / 'hand_laser.yaml'
-        d('hand_laser_file', str(default_file) if default_file.is_file() else '',
-          ParameterDescriptor(
-              description='YAML with the tcp -> scancontrol transform (translation_mm, '
-                          'rotation_xyzw or kuka_abc_deg), default config/cell/hand_laser.yaml; '
-                          'empty: use hand_laser_xyz_mm and hand_laser_quat_xyzw.',
-              read_only=True))
-        d('hand_laser_xyz_mm', [-250.0, 0.0, 30.0], ParameterDescriptor(
-            description='scancontrol origin in the tcp frame, mm (when no file).',
-            read_only=True))
-        d('hand_laser_quat_xyzw', [-0.5, 0.5, -0.5, 0.5], ParameterDescriptor(
-            description='scancontrol orientation in the tcp frame, quaternion x y z w.',
-            read_only=True))
-        d('tcp_in_seam', [0.0, 0.0, 30.0, 90.0, 80.0, 0.0], ParameterDescriptor(
-            description='TCP pose relative to the seam line during a scan: KUKA X Y Z (mm) '
-                        'A B C (deg).'))
-        d('approach_speed_mm_s', 20.0, ParameterDescriptor(
-            description='Speed of the move to the scan start, mm/s.',
-            floating_point_range=_float_range(1.0, 250.0)))
-        d('acceleration_mm_s2', 100.0, ParameterDescriptor(
-            description='Acceleration of the scan moves, mm/s^2.',
-            floating_point_range=_float_range(1.0, 2000.0)))
-        d('max_scan_speed_mm_s', 50.0, ParameterDescriptor(
-            description='Fastest accepted scan speed, mm/s (the sensor must sample the seam).',
-            floating_point_range=_float_range(0.5, 250.0)))
-        d('both_directions', True, ParameterDescriptor(
-            description='Scan forward and back and reject outliers per direction (paper).'))
-        d('step_mm', 5.0, ParameterDescriptor(
-            description='Bevel-height step that marks the start and end of the specimen, mm.',
-            floating_point_range=_float_range(0.5, 20.0)))
-        d('min_thickness_mm', 8.0, ParameterDescriptor(
-            description='Thinnest plate of the ROI, mm.', floating_point_range=_float_range(
-                1.0, 50.0)))
-        d('max_thickness_mm', 20.0, ParameterDescriptor(
-            description='Thickest plate of the ROI, mm.', floating_point_range=_float_range(
-                2.0, 60.0)))
-        d('noise_mm', 0.02, ParameterDescriptor(
-            description='Expected profile noise (1 sigma), mm.',
-            floating_point_range=_float_range(0.001, 1.0)))
-        d('median_taps', 5, ParameterDescriptor(
-            description='Median filter taps for segmentation (odd).',
-            integer_range=[IntegerRange(from_value=1, to_value=15, step=2)]))
-        d('move_timeout_s', 600.0, ParameterDescriptor(
-            description='Longest wait for one move_linear goal, s.',
-            floating_point_range=_float_range(1.0, 3600.0)))
-        d('transfer_service', '', ParameterDescriptor(
-            description='std_srvs/SetBool service switching the profiler\'s profile transfer, '
-                        'on for each scan and off after it (empty: the profiler streams).',
-            read_only=True))
+        declare(self, [
+            Param('hand_laser_file', str(default_file) if default_file.is_file() else '',
+                  'YAML with the tcp -> scancontrol transform (translation_mm, rotation_xyzw '
+                  'or kuka_abc_deg), default config/cell/hand_laser.yaml; empty: use '
+                  'hand_laser_xyz_mm and hand_laser_quat_xyzw.', read_only=True),
+            Param('hand_laser_xyz_mm', [-250.0, 0.0, 30.0],
+                  'scancontrol origin in the tcp frame, mm (when no file).', read_only=True),
+            Param('hand_laser_quat_xyzw', [-0.5, 0.5, -0.5, 0.5],
+                  'scancontrol orientation in the tcp frame, quaternion x y z w.',
+                  read_only=True),
+            Param('tcp_in_seam', [0.0, 0.0, 30.0, 90.0, 80.0, 0.0],
+                  'TCP pose relative to the seam line during a scan: KUKA X Y Z (mm) '
+                  'A B C (deg).'),
+            Param('approach_speed_mm_s', 20.0, 'Speed of the move to the scan start, mm/s.',
+                  1.0, 250.0),
+            Param('acceleration_mm_s2', 100.0, 'Acceleration of the scan moves, mm/s^2.',
+                  1.0, 2000.0),
+            Param('max_scan_speed_mm_s', 50.0, 'Fastest accepted scan speed, mm/s (the sensor '
+                  'must sample the seam).', 0.5, 250.0),
+            Param('both_directions', True, 'Scan forward and back and reject outliers per '
+                  'direction (paper).'),
+            Param('step_mm', 5.0, 'Bevel-height step that marks the start and end of the '
+                  'specimen, mm.', 0.5, 20.0),
+            Param('min_thickness_mm', 8.0, 'Thinnest plate of the ROI, mm.', 1.0, 50.0),
+            Param('max_thickness_mm', 20.0, 'Thickest plate of the ROI, mm.', 2.0, 60.0),
+            Param('noise_mm', 0.02, 'Expected profile noise (1 sigma), mm.', 0.001, 1.0),
+            Param('median_taps', 5, 'Median filter taps for segmentation (odd).', 1, 15, step=2),
+            Param('move_timeout_s', 600.0, 'Longest wait for one move_linear goal, s.',
+                  1.0, 3600.0),
+            Param('transfer_service', '', "std_srvs/SetBool service switching the profiler's "
+                  'profile transfer, on for each scan and off after it (empty: the profiler '
+                  'streams).', read_only=True),
+        ])
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         values = {p.name: p.value for p in params}
