@@ -10,12 +10,12 @@ from __future__ import annotations
 
 import math
 
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 
 from weld_core.conversions import msg_to_point, msg_to_pose, pose_to_msg
 from weld_core.errors import WeldError
 from weld_core.node_runner import run_node
+from weld_core.parameters import Param, declare
 from weld_interfaces.srv import Compensate
 from weld_localization.angle_compensation import compensate
 
@@ -28,25 +28,13 @@ class AngleCompensationNode(Node):
     def __init__(self, **kwargs) -> None:
         """Create the node; ``kwargs`` go to :class:`rclpy.node.Node` (e.g. ``context``)."""
         super().__init__('angle_compensation', **kwargs)
-        self.declare_parameter('max_correction_deg', 20.0, ParameterDescriptor(
-            description='Largest accepted correction about any axis, deg; larger ones '
-                        'are refused as a wrong joint frame or bad inspection points.',
-            floating_point_range=[FloatingPointRange(from_value=_LIMIT_RANGE[0],
-                                                     to_value=_LIMIT_RANGE[1], step=0.0)]))
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        # the descriptor's range and type reject a bad update with the reason
+        declare(self, [Param('max_correction_deg', 20.0,
+                             'Largest accepted correction about any axis, deg; larger ones '
+                             'are refused as a wrong joint frame or bad inspection points.',
+                             *_LIMIT_RANGE)])
         self._service = self.create_service(Compensate, '/angle_compensation/compensate',
                                             self._on_compensate)
-
-    def _on_set_parameters(self, params) -> SetParametersResult:
-        for p in params:
-            if p.name == 'max_correction_deg':
-                value = p.value
-                if not isinstance(value, float) or not (
-                        _LIMIT_RANGE[0] <= value <= _LIMIT_RANGE[1]):
-                    return SetParametersResult(
-                        successful=False,
-                        reason=f'max_correction_deg must be a float in {_LIMIT_RANGE}')
-        return SetParametersResult(successful=True)
 
     def _on_compensate(self, request: Compensate.Request,
                        response: Compensate.Response) -> Compensate.Response:

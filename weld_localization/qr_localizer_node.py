@@ -22,8 +22,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 from geometry_msgs.msg import PoseStamped
-from rcl_interfaces.msg import (FloatingPointRange, ParameterDescriptor, ParameterType,
-                                SetParametersResult)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.qos_overriding_options import QoSOverridingOptions
@@ -37,6 +36,7 @@ from weld_core.conversions import (ConversionError, array_to_image, camera_info_
 from weld_core.errors import WeldError
 from weld_core.frames import Pose
 from weld_core.node_runner import run_node
+from weld_core.parameters import Param, declare
 from weld_core.qos import IMAGE_QOS, LATCHED_QOS, STATE_QOS
 from weld_localization.conversions import joints_to_array
 from weld_localization.errors import NoMarkerError
@@ -49,62 +49,46 @@ _MARKER_TYPES = ('qr', 'aruco', 'both')
 _REPO_CONFIG = Path(__file__).resolve().parents[1] / 'config'
 
 
-def _float_range(low: float, high: float) -> list[FloatingPointRange]:
-    return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
-
-
 class QrLocalizerNode(Node):
     """Locates the joints' fiducial markers in base on request."""
 
     def __init__(self, **kwargs) -> None:
         """Create the node; ``kwargs`` go to :class:`rclpy.node.Node` (context, overrides)."""
         super().__init__('qr_localizer', **kwargs)
-        self.declare_parameter('marker_size_mm', 60.1, ParameterDescriptor(
-            description='Edge of the dark marker symbol (no quiet zone), mm',
-            floating_point_range=_float_range(5.0, 500.0)))
-        self.declare_parameter('marker_type', 'qr', ParameterDescriptor(
-            description='Fiducials to look for: qr, aruco (aruco_dictionary; AprilTag too) '
-                        'or both'))
-        self.declare_parameter('aruco_dictionary', 'DICT_4X4_50', ParameterDescriptor(
-            description='OpenCV dictionary of ArUco/AprilTag markers; the id is the sequence'))
-        self.declare_parameter('qr_detector', 'auto', ParameterDescriptor(
-            description='QR detector: classic, aruco or auto (both, merged)'))
         default_hand_eye = _REPO_CONFIG / 'cell' / 'hand_eye.yaml'
-        self.declare_parameter(
-            'hand_eye_file', str(default_hand_eye) if default_hand_eye.is_file() else '',
-            ParameterDescriptor(
-                description='Hand-eye YAML, camera in the TCP frame (config/cell/hand_eye.yaml, '
-                            'weld calibrate hand-eye); empty: use hand_eye_kuka',
-                read_only=True))
-        self.declare_parameter('hand_eye_kuka', [0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-                               ParameterDescriptor(
-            description='gHe, camera in the TCP frame: X Y Z (mm) A B C (deg), when no file',
-            read_only=True, type=ParameterType.PARAMETER_DOUBLE_ARRAY))
-        self.declare_parameter('max_obliquity_deg', 60.0, ParameterDescriptor(
-            description='Largest angle between view ray and marker normal, deg',
-            floating_point_range=_float_range(1.0, 89.0)))
-        self.declare_parameter('max_reprojection_error_px', 3.0, ParameterDescriptor(
-            description='Largest RMS reprojection error of a marker, px',
-            floating_point_range=_float_range(0.01, 100.0)))
-        self.declare_parameter('ambiguity_ratio', 1.5, ParameterDescriptor(
-            description='Error ratio above which the better planar solution is taken outright',
-            floating_point_range=_float_range(1.0, 100.0)))
-        self.declare_parameter('expected_normal_base', [0.0, 0.0, 1.0], ParameterDescriptor(
-            description='Prior plate normal in base for ambiguous poses (zeros: no prior)',
-            type=ParameterType.PARAMETER_DOUBLE_ARRAY))
-        self.declare_parameter('pose_tolerance_s', 0.1, ParameterDescriptor(
-            description='How far an image stamp may lie outside the buffered TCP poses, s',
-            floating_point_range=_float_range(0.0, 10.0)))
-        self.declare_parameter('default_timeout_s', 2.0, ParameterDescriptor(
-            description='Wait for a fresh image when the request gives 0, s',
-            floating_point_range=_float_range(0.0, 60.0)))
-        self.declare_parameter('retrigger_s', 3.0, ParameterDescriptor(
-            description='Trigger the camera again when no frame came within this long, s',
-            floating_point_range=_float_range(0.1, 60.0)))
-        self.declare_parameter('camera_trigger_service', '', ParameterDescriptor(
-            description='std_srvs/Trigger service that makes a software-triggered camera take '
-                        'a frame, called by localize (empty: the camera streams)',
-            read_only=True))
+        declare(self, [
+            Param('marker_size_mm', 60.1, 'Edge of the dark marker symbol (no quiet zone), mm',
+                  5.0, 500.0),
+            Param('marker_type', 'qr', 'Fiducials to look for: qr, aruco (aruco_dictionary; '
+                  'AprilTag too) or both'),
+            Param('aruco_dictionary', 'DICT_4X4_50',
+                  'OpenCV dictionary of ArUco/AprilTag markers; the id is the sequence'),
+            Param('qr_detector', 'auto', 'QR detector: classic, aruco or auto (both, merged)'),
+            Param('hand_eye_file', str(default_hand_eye) if default_hand_eye.is_file() else '',
+                  'Hand-eye YAML, camera in the TCP frame (config/cell/hand_eye.yaml, '
+                  'weld calibrate hand-eye); empty: use hand_eye_kuka', read_only=True),
+            Param('hand_eye_kuka', [0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                  'gHe, camera in the TCP frame: X Y Z (mm) A B C (deg), when no file',
+                  read_only=True),
+            Param('max_obliquity_deg', 60.0,
+                  'Largest angle between view ray and marker normal, deg', 1.0, 89.0),
+            Param('max_reprojection_error_px', 3.0,
+                  'Largest RMS reprojection error of a marker, px', 0.01, 100.0),
+            Param('ambiguity_ratio', 1.5,
+                  'Error ratio above which the better planar solution is taken outright',
+                  1.0, 100.0),
+            Param('expected_normal_base', [0.0, 0.0, 1.0],
+                  'Prior plate normal in base for ambiguous poses (zeros: no prior)'),
+            Param('pose_tolerance_s', 0.1,
+                  'How far an image stamp may lie outside the buffered TCP poses, s', 0.0, 10.0),
+            Param('default_timeout_s', 2.0, 'Wait for a fresh image when the request gives 0, s',
+                  0.0, 60.0),
+            Param('retrigger_s', 3.0,
+                  'Trigger the camera again when no frame came within this long, s', 0.1, 60.0),
+            Param('camera_trigger_service', '', 'std_srvs/Trigger service that makes a '
+                  'software-triggered camera take a frame, called by localize (empty: the '
+                  'camera streams)', read_only=True),
+        ])
         self.add_on_set_parameters_callback(self._check_parameters)
 
         try:

@@ -21,8 +21,7 @@ from dataclasses import fields
 
 import numpy as np
 from geometry_msgs.msg import Point, PoseStamped
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
@@ -34,6 +33,7 @@ from weld_core.errors import ConfigError, WeldError
 from weld_core.frames import Pose, kuka_abc_to_matrix, matrix_to_kuka_abc
 from weld_core.action_client import ThreadSafeActionClient
 from weld_core.node_runner import run_node
+from weld_core.parameters import Param, declare
 from weld_core.qos import STATE_QOS
 from weld_core.units import MM_PER_M
 from weld_localization.errors import TouchSensingError
@@ -59,40 +59,26 @@ class TouchSensingNode(Node):
     def __init__(self, **kwargs) -> None:
         """Create the node; ``kwargs`` go to :class:`rclpy.node.Node` (context, overrides)."""
         super().__init__('touch_sensing', **kwargs)
-        for f in fields(TouchSensingParameters):
-            default = f.default
-            if isinstance(default, int):
-                self.declare_parameter(f.name, default, ParameterDescriptor(
-                    description=_DESCRIPTIONS[f.name],
-                    integer_range=[IntegerRange(from_value=2, to_value=1000, step=1)]))
-            else:
-                self.declare_parameter(f.name, float(default), ParameterDescriptor(
-                    description=_DESCRIPTIONS[f.name],
-                    floating_point_range=[FloatingPointRange(from_value=0.0, to_value=500.0,
-                                                             step=0.0)]))
-        for axis, default in (('a', 90.0), ('b', 80.0), ('c', 0.0)):
-            self.declare_parameter(f'torch_{axis}_deg', default, ParameterDescriptor(
-                description=f'KUKA {axis.upper()} of the torch relative to the joint frame, deg',
-                floating_point_range=[FloatingPointRange(from_value=-180.0, to_value=180.0,
-                                                         step=0.0)]))
-        self.declare_parameter('speed_mm_s', 10.0, ParameterDescriptor(
-            description='Cruise speed of the probing moves, mm/s',
-            floating_point_range=[FloatingPointRange(from_value=0.1, to_value=250.0, step=0.0)]))
-        self.declare_parameter('acceleration_mm_s2', 200.0, ParameterDescriptor(
-            description='Acceleration of the probing moves, mm/s^2',
-            floating_point_range=[FloatingPointRange(from_value=1.0, to_value=5000.0,
-                                                     step=0.0)]))
-        self.declare_parameter('move_timeout_s', 60.0, ParameterDescriptor(
-            description='Longest wait for one move of the bridge, s',
-            floating_point_range=[FloatingPointRange(from_value=0.1, to_value=600.0, step=0.0)]))
-        self.declare_parameter('touch_timeout_s', 2.0, ParameterDescriptor(
-            description='Longest wait for a welder state after a move, s',
-            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=60.0,
-                                                     step=0.0)]))
-        self.declare_parameter('touch_settle_s', 0.05, ParameterDescriptor(
-            description='After a move, use only welder states stamped this much later, s '
-                        '(the welder must have seen the final pose)',
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=5.0, step=0.0)]))
+        # the search parameters: counts 2..1000, lengths and angles 0..500
+        search = [Param(f.name, f.default, _DESCRIPTIONS[f.name], 2, 1000)
+                  if isinstance(f.default, int) else
+                  Param(f.name, float(f.default), _DESCRIPTIONS[f.name], 0.0, 500.0)
+                  for f in fields(TouchSensingParameters)]
+        torch = [Param(f'torch_{axis}_deg', default,
+                       f'KUKA {axis.upper()} of the torch relative to the joint frame, deg',
+                       -180.0, 180.0)
+                 for axis, default in (('a', 90.0), ('b', 80.0), ('c', 0.0))]
+        declare(self, search + torch + [
+            Param('speed_mm_s', 10.0, 'Cruise speed of the probing moves, mm/s', 0.1, 250.0),
+            Param('acceleration_mm_s2', 200.0, 'Acceleration of the probing moves, mm/s^2',
+                  1.0, 5000.0),
+            Param('move_timeout_s', 60.0, 'Longest wait for one move of the bridge, s',
+                  0.1, 600.0),
+            Param('touch_timeout_s', 2.0, 'Longest wait for a welder state after a move, s',
+                  0.01, 60.0),
+            Param('touch_settle_s', 0.05, 'After a move, use only welder states stamped this '
+                  'much later, s (the welder must have seen the final pose)', 0.0, 5.0),
+        ])
         self.add_on_set_parameters_callback(self._check_parameters)
         self._search_parameters()  # fail at start on an inconsistent set
 
