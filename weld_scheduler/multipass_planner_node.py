@@ -23,8 +23,7 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                ParameterType, SetParametersResult)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from visualization_msgs.msg import MarkerArray
 from weld_interfaces.msg import WeldSchedule
@@ -32,6 +31,7 @@ from weld_interfaces.srv import PlanSchedule
 
 from weld_core.errors import WeldError
 from weld_core.node_runner import run_node
+from weld_core.parameters import Param, declare
 from weld_core.qos import LATCHED_QOS
 from weld_core.units import MM_PER_M
 from weld_scheduler.conversions import groove_from_features, schedule_markers, schedule_to_msg
@@ -47,28 +47,18 @@ class MultipassPlannerNode(Node):
     def __init__(self, **node_kwargs) -> None:
         """Create the node; ``node_kwargs`` go to rclpy's Node (e.g. ``context`` in tests)."""
         super().__init__('multipass_planner', **node_kwargs)
-        self.declare_parameter('procedure_file', DEFAULT_PROCEDURE, ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING,
-            description='Welding procedure (WPS) YAML; relative to the working directory, '
-                        'the repository or share/weld_automation'))
-        self.declare_parameter('cost_weights', [0.80, 0.05, 0.15], ParameterDescriptor(
-            type=ParameterType.PARAMETER_DOUBLE_ARRAY,
-            description='Cost weights [passes, consumable, time], each in [0, 1], summing to 1 '
-                        '(paper: C(80 %, 5 %, 15 %))'))
-        self.declare_parameter('deposition_coefficient', 0.0, ParameterDescriptor(
-            type=ParameterType.PARAMETER_DOUBLE,
-            description='Deposition coefficient a_H (paper 1.03); 0 keeps the procedure\'s',
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=2.0, step=0.0)]))
-        self.declare_parameter('max_schedules', 4096, ParameterDescriptor(
-            type=ParameterType.PARAMETER_INTEGER,
-            description='Most candidate schedules enumerated per plan',
-            integer_range=[IntegerRange(from_value=1, to_value=1_000_000, step=1)]))
-        self.declare_parameter('runners_up', 3, ParameterDescriptor(
-            type=ParameterType.PARAMETER_INTEGER, description='Runners-up reported per plan',
-            integer_range=[IntegerRange(from_value=0, to_value=50, step=1)]))
-        self.declare_parameter('marker_frame', '', ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING,
-            description='Frame of /planner/markers; empty: seam_<joint_sequence>'))
+        declare(self, [
+            Param('procedure_file', DEFAULT_PROCEDURE, 'Welding procedure (WPS) YAML; relative '
+                  'to the working directory, the repository or share/weld_automation'),
+            Param('cost_weights', [0.80, 0.05, 0.15], 'Cost weights [passes, consumable, '
+                  'time], each in [0, 1], summing to 1 (paper: C(80 %, 5 %, 15 %))'),
+            Param('deposition_coefficient', 0.0,
+                  "Deposition coefficient a_H (paper 1.03); 0 keeps the procedure's", 0.0, 2.0),
+            Param('max_schedules', 4096, 'Most candidate schedules enumerated per plan',
+                  1, 1_000_000),
+            Param('runners_up', 3, 'Runners-up reported per plan', 0, 50),
+            Param('marker_frame', '', 'Frame of /planner/markers; empty: seam_<joint_sequence>'),
+        ])
 
         self._procedures: dict[str, WeldingProcedure] = {}
         self._procedure_file = str(self.get_parameter('procedure_file').value)
