@@ -18,6 +18,7 @@ import yaml
 from weld_core.files import write_text_atomic
 from weld_core.errors import GeometryError
 from weld_core.groove import VGroove
+from weld_core.yaml_io import read_yaml_mapping
 from weld_scheduler.errors import GrooveFileError
 from weld_scheduler.planner import Schedule
 
@@ -51,15 +52,8 @@ def load_groove(path: str | Path) -> VGroove:
             non-numeric key, or an impossible geometry.
     """
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text(encoding='utf-8'))
-    except OSError as exc:
-        raise GrooveFileError(f'cannot read groove file {str(path)!r}: {exc.strerror}') from exc
-    except yaml.YAMLError as exc:
-        raise GrooveFileError(f'groove file {str(path)!r} is not valid YAML: {exc}') from exc
-    if not isinstance(data, dict):
-        raise GrooveFileError(f'groove file {str(path)!r} must be a mapping of '
-                              f'{", ".join(GROOVE_KEYS)}')
+    data = read_yaml_mapping(path, GrooveFileError, f'groove file {str(path)!r}',
+                             expected=f'a mapping of {", ".join(GROOVE_KEYS)}')
     missing = [k for k in GROOVE_KEYS if k not in data]
     if missing:
         raise GrooveFileError(f'groove file {str(path)!r} is missing {", ".join(missing)}')

@@ -26,9 +26,8 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from weld_core.groove import VGroove
+from weld_core.yaml_io import read_yaml
 from weld_scheduler.bead_model import BeadModelParams
 from weld_scheduler.errors import GrooveOutOfRangeError, ProcedureError, ProcedureLimitError
 
@@ -361,14 +360,7 @@ def load_procedure(path: str | Path) -> WeldingProcedure:
         ProcedureError: Missing or unreadable file, invalid YAML, or invalid content.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding='utf-8')
-    except OSError as exc:
-        raise ProcedureError(f'cannot read procedure file {str(path)!r}: {exc.strerror}') from exc
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ProcedureError(f'procedure file {str(path)!r} is not valid YAML: {exc}') from exc
+    data = read_yaml(path, ProcedureError, f'procedure file {str(path)!r}')
     return procedure_from_dict(data, str(path))
 
 
