@@ -42,6 +42,7 @@ import numpy as np
 import yaml
 from scipy.spatial.transform import Rotation
 
+from weld_core import yaml_io
 from weld_core.frames import Pose, homogeneous, matrix_to_kuka_abc
 from weld_sim.errors import CalibrationFileError
 
@@ -283,12 +284,7 @@ def read_yaml(path: Path) -> Any:
     Raises:
         CalibrationFileError: Unreadable or not YAML.
     """
-    try:
-        return yaml.safe_load(path.read_text(encoding='utf-8'))
-    except (OSError, UnicodeDecodeError) as exc:
-        raise CalibrationFileError(f'cannot read calibration file {path}: {exc}') from exc
-    except yaml.YAMLError as exc:
-        raise CalibrationFileError(f'calibration file {path} is not valid YAML: {exc}') from exc
+    return yaml_io.read_yaml(path, CalibrationFileError, f'calibration file {path}')
 
 
 def load_cell(directory: str | Path) -> CellCalibration:

@@ -33,12 +33,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from weld_core.errors import GeometryError
 from weld_core.frames import Pose, homogeneous, rotation_z
 from weld_core.groove import VGroove
 from weld_core.marker_payload import MarkerPayloadError, format_joint_payload
+from weld_core.yaml_io import read_yaml
 from weld_sim.errors import SceneError
 
 # Ranges of the issue (groove) and of a KR3 R540-sized cell.
@@ -427,14 +427,7 @@ def load_scene(path: str | Path, seed: int | None = None) -> Scene:
             is invalid (the message names the file and the field).
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding='utf-8')
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SceneError(f'cannot read scene file {path}: {exc}') from exc
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise SceneError(f'scene file {path} is not valid YAML: {exc}') from exc
+    data = read_yaml(path, SceneError, f'scene file {path}')
     if data is None:
         raise SceneError(f'scene file {path} is empty')
     try:
