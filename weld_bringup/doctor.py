@@ -44,6 +44,7 @@ import yaml
 from weld_bringup.graph import GraphSpec, config_root
 from weld_core.errors import ConfigError, WeldError
 from weld_core.frames import kuka_abc_to_matrix, quaternion_to_matrix, rotation_angle_deg
+from weld_core.yaml_io import read_yaml
 
 OK, WARN, FAIL, SKIP = 'ok', 'warn', 'fail', 'skip'
 
@@ -382,13 +383,7 @@ def load_rates_table(path: str | Path) -> list[TopicExpectation]:
         DoctorError: Missing file, bad YAML or a bad entry.
     """
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text(encoding='utf-8'))
-    except OSError as exc:
-        raise DoctorError(f'cannot read rates table {path}: {exc.strerror or exc}') from None
-    except yaml.YAMLError as exc:
-        raise DoctorError(f'rates table {path} is not valid YAML: {exc}') from None
-    return parse_rates_table(data, str(path))
+    return parse_rates_table(read_yaml(path, DoctorError, f'rates table {path}'), str(path))
 
 
 # --- topic checks ------------------------------------------------------------------
