@@ -197,10 +197,14 @@ def test_bad_hand_laser_file_is_a_clear_start_error(tmp_path, ros_domain_id):
 
     from conftest import child_env
     bad = tmp_path / 'hand_laser.yaml'
+    broken = tmp_path / 'broken.yaml'
     bad.write_text('translation_mm: [1, 2]\n')
-    proc = subprocess.run(
-        [sys.executable, '-c', 'from weld_laser.laser_profiler_node import main; main()',
-         '--ros-args', '-p', f'hand_laser_file:={bad}'],
-        env=child_env(), capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 2
-    assert 'hand_laser_file' in proc.stderr and 'Traceback' not in proc.stderr
+    broken.write_text('translation_mm: [1, 2\n')      # not YAML
+    for path, reason in ((bad, 'kuka_abc_deg'), (broken, 'not valid YAML')):
+        proc = subprocess.run(
+            [sys.executable, '-c', 'from weld_laser.laser_profiler_node import main; main()',
+             '--ros-args', '-p', f'hand_laser_file:={path}'],
+            env=child_env(), capture_output=True, text=True, timeout=60)
+        assert proc.returncode == 2, proc.stderr
+        assert 'hand_laser_file' in proc.stderr and reason in proc.stderr, proc.stderr
+        assert 'Traceback' not in proc.stderr

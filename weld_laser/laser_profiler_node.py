@@ -29,7 +29,6 @@ from pathlib import Path as FilePath
 
 import numpy as np
 import rclpy.logging
-import yaml
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
@@ -48,6 +47,7 @@ from weld_core.action_client import ThreadSafeActionClient
 from weld_core.node_runner import run_node
 from weld_core.parameters import Param, declare
 from weld_core.qos import LATCHED_QOS, SENSOR_QOS, STATE_QOS
+from weld_core.yaml_io import read_yaml_mapping
 from weld_interfaces.action import MoveLinear, ScanSeam
 from weld_interfaces.msg import GrooveProfile
 from weld_laser.conversions import profile_to_msg, scan_to_features_msg, seam_path_to_msg
@@ -174,13 +174,13 @@ class LaserProfilerNode(Node):
     def _load_hand_laser(self) -> Pose:
         path = self.get_parameter('hand_laser_file').value
         if path:
+            data = read_yaml_mapping(path, WeldError, f'hand_laser_file {path!r}')
             try:
-                data = yaml.safe_load(FilePath(path).read_text(encoding='utf-8'))
                 t = [float(v) for v in data['translation_mm']]
                 if 'rotation_xyzw' in data:
                     return Pose(np.array(t), np.array([float(v) for v in data['rotation_xyzw']]))
                 return Pose.from_kuka(*t, *[float(v) for v in data['kuka_abc_deg']])
-            except (OSError, KeyError, TypeError, ValueError, WeldError) as exc:
+            except (KeyError, TypeError, ValueError, WeldError) as exc:
                 raise WeldError(f'hand_laser_file {path!r}: {exc}') from exc
         return Pose(np.array(self.get_parameter('hand_laser_xyz_mm').value, dtype=float),
                     np.array(self.get_parameter('hand_laser_quat_xyzw').value, dtype=float))

@@ -137,8 +137,12 @@ class TouchSensingNode(Node):
             while self._state_count <= count or (
                     0 < self._state_stamp_ns < not_before_ns):
                 remaining = deadline - time.monotonic()
-                if remaining <= 0:
+                if remaining <= 0 and self._state_count <= count:
                     raise TouchSensingError('no /welder/state received: is the welder up?')
+                if remaining <= 0:
+                    raise TouchSensingError(
+                        f'no /welder/state stamped after the move ended (newest '
+                        f'{self._state_stamp_ns / 1e9:.3f} s, needed {not_before_ns / 1e9:.3f} s)')
                 self._state_lock.wait(min(remaining, 0.05))
             return bool(self._touching)
 

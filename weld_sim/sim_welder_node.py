@@ -2,7 +2,8 @@
 
 Subscribes ``/sim/tcp_pose_true`` (PoseStamped, base, m). Publishes
 ``/welder/state`` (WelderState: touching, arc, wire feed m/s, current A,
-voltage V) at ``state_rate_hz`` of the node clock; ``/sim/deposits`` (the
+voltage V) at ``state_rate_hz`` of the node clock, stamped with the last true
+pose processed (the sim time its touch input holds at); ``/sim/deposits`` (the
 deposit grids, latched, at most ``deposit_rate_hz`` when they change), which
 the profiler renders; and ``/sim/ground_truth`` (JSON, latched: scene truth and
 fill, for tests and benchmarks). Serves ``/welder/set_arc`` (SetArc): arc on
@@ -70,6 +71,7 @@ class SimWelderNode(Node):
         self._arc = SetArc.Request()
         self._touching = False
         self._pose = None
+        self._pose_stamp = None     # of the last true pose processed: the state's time
         self._last_t = None
         self._published_revision = -1
         self._state_pub = self.create_publisher(WelderState, '/welder/state', STATE_QOS)
@@ -105,6 +107,7 @@ class SimWelderNode(Node):
             return
         t = stamp_to_seconds(msg.header.stamp)
         self._pose = pose
+        self._pose_stamp = msg.header.stamp
         self._touching = self._model.touching(pose)
         if self._arc.arc_on:
             distance, _ = self._model.tip_distance_to_work_mm(pose)
@@ -144,7 +147,11 @@ class SimWelderNode(Node):
         msg = WelderState(touching=bool(self._touching), arc_on=bool(self._arc.arc_on),
                           wire_feed_speed=float(self._arc.wire_feed_speed),
                           current=float(self._arc.current), voltage=float(self._arc.voltage))
-        msg.header.stamp = self.get_clock().now().to_msg()
+        # stamped with the sim time the touch input holds at (the last pose processed),
+        # not the clock: under load the poses queue behind /clock, and a state stamped
+        # "now" from a pose seconds old tells touch sensing the wire still touches
+        msg.header.stamp = (self._pose_stamp if self._pose_stamp is not None
+                            else self.get_clock().now().to_msg())
         msg.header.frame_id = 'tcp'
         self._state_pub.publish(msg)
 
