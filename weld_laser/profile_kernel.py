@@ -60,37 +60,74 @@ N_PARAMS = 13
 
 
 @_jit
+def _median3(x, y, w):
+    """Median of three values."""
+    return max(min(x, y), min(max(x, y), w))
+
+
+@_jit
 def _select(a, k):
-    """k-th smallest of ``a`` (0-based), reordering ``a`` in place (quickselect,
-    median-of-three pivot: linear also on sorted input, where numba's
-    np.median degrades)."""
+    """k-th smallest of ``a`` (0-based), reordering ``a`` in place: afterwards
+    ``a[:k] <= a[k] <= a[k + 1:]``.
+
+    Quickselect with a branch-free partition: every element is swapped
+    unconditionally and the boundary advances by the comparison, which compiles
+    to conditional moves instead of a branch per element that the CPU
+    mispredicts on noisy data (about 3x faster). The pivot is the median of
+    three (a small range) or of three medians of three (Tukey's ninther) of
+    evenly spaced samples: linear also on sorted input (where numba's
+    np.median degrades) and on the rising-then-falling depths of a groove. A
+    partition that leaves nothing below the pivot splits off the values equal
+    to it, so ties cannot stall the search; should an input still defeat the
+    pivots, the rest is sorted (bounded work, same result).
+    """
     lo, hi = 0, a.size - 1
-    while hi > lo:
-        mid = (lo + hi) // 2
-        # median of three to a[mid], the pivot
-        if a[mid] < a[lo]:
-            a[mid], a[lo] = a[lo], a[mid]
-        if a[hi] < a[lo]:
-            a[hi], a[lo] = a[lo], a[hi]
-        if a[hi] < a[mid]:
-            a[hi], a[mid] = a[mid], a[hi]
-        pivot = a[mid]
-        i, j = lo, hi
-        while i <= j:
-            while a[i] < pivot:
-                i += 1
-            while a[j] > pivot:
-                j -= 1
-            if i <= j:
-                a[i], a[j] = a[j], a[i]
-                i += 1
-                j -= 1
-        if k <= j:
-            hi = j
-        elif k >= i:
-            lo = i
-        else:
+    budget, m = 8, a.size
+    while m > 1:            # about twice the passes a random input needs
+        budget += 2
+        m //= 2
+    while hi - lo > 8:
+        budget -= 1
+        if budget < 0:
+            a[lo:hi + 1].sort()
             return a[k]
+        step = (hi - lo) // 8
+        if step >= 8:
+            pivot = _median3(_median3(a[lo], a[lo + step], a[lo + 2 * step]),
+                             _median3(a[lo + 3 * step], a[lo + 4 * step], a[lo + 5 * step]),
+                             _median3(a[lo + 6 * step], a[lo + 7 * step], a[hi]))
+        else:
+            pivot = _median3(a[lo + 2 * step], a[lo + 4 * step], a[hi - 2 * step])
+        # a[lo:s] < pivot <= a[s:hi + 1]
+        s = lo
+        for i in range(lo, hi + 1):
+            v = a[i]
+            a[i] = a[s]
+            a[s] = v
+            s += v < pivot
+        if k < s:
+            hi = s - 1
+        elif s > lo:
+            lo = s
+        else:
+            # nothing below the pivot: a[lo:e] == pivot < a[e:hi + 1]
+            e = lo
+            for i in range(lo, hi + 1):
+                v = a[i]
+                a[i] = a[e]
+                a[e] = v
+                e += v <= pivot
+            if k < e:
+                return pivot
+            lo = e
+    # a few values left: insertion sort
+    for i in range(lo + 1, hi + 1):
+        v = a[i]
+        j = i - 1
+        while j >= lo and a[j] > v:
+            a[j + 1] = a[j]
+            j -= 1
+        a[j + 1] = v
     return a[k]
 
 
