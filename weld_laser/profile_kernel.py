@@ -132,16 +132,30 @@ def _select(a, k):
 
 
 @_jit
-def _median(v):
-    """Median (the mean of the middle two for an even count), as np.median."""
-    n = v.size
-    a = v.copy()
+def _median_inplace(a):
+    """Median (the mean of the middle two for an even count), as np.median;
+    reorders ``a``."""
+    n = a.size
     k = n // 2
     upper = _select(a, k)
     if n % 2:
         return upper
     # the lower middle is the largest value left of k
     return 0.5 * (upper + a[:k].max())
+
+
+@_jit
+def _median_into(v, work):
+    """Median of ``v``, using ``work`` (at least ``v.size`` values) as scratch."""
+    a = work[:v.size]
+    a[:] = v
+    return _median_inplace(a)
+
+
+@_jit
+def _median(v):
+    """Median of ``v`` (a copy is reordered)."""
+    return _median_inplace(v.copy())
 
 
 @_jit
@@ -155,8 +169,15 @@ def _sorted_median(v):
 @_jit
 def _percentile(v, q):
     """q-th percentile with linear interpolation, as np.percentile."""
+    return _percentile_into(v, q, np.empty(v.size))
+
+
+@_jit
+def _percentile_into(v, q, work):
+    """:func:`_percentile`, using ``work`` (at least ``v.size`` values) as scratch."""
     n = v.size
-    a = v.copy()
+    a = work[:n]
+    a[:] = v
     pos = q / 100.0 * (n - 1)
     k = int(math.floor(pos))
     low = _select(a, k)
@@ -174,11 +195,17 @@ def _quality(rms, noise):
 
 
 @_jit
-def _fit_line(u, v, band, iterations=6):
+def _fit_line(u, v, band, work, iterations=6):
     """Orthogonal line with Tukey-biweight reweighting (cutoff = 2 x inlier band).
 
-    Robust start: the line through the medians of the two halves, then a wide
-    Tukey window that the iterations narrow to the final cutoff.
+    Robust start: the line through the medians of the two halves (by ``u``),
+    then a wide Tukey window that the iterations narrow to the final cutoff.
+
+    Args:
+        u, v: The points (any order).
+        band: Inlier band, mm.
+        work: Scratch of at least ``3 * u.size`` values (overwritten).
+        iterations: Most reweighting iterations.
 
     Returns:
         ``(ok, cu, cv, du, dv, rms, count)``: centroid, unit direction
@@ -189,33 +216,56 @@ def _fit_line(u, v, band, iterations=6):
         return False, 0.0, 0.0, 0.0, 0.0, math.inf, 0
     cutoff = 2.0 * band
     half = n // 2
+    a = work[:n]
+    w = work[n:2 * n]
+    new_w = work[2 * n:3 * n]
     ascending = True
     for i in range(1, n):
         if u[i] < u[i - 1]:
             ascending = False
             break
     if ascending:      # sensor order is nearly always ascending: no sort needed
-        ax, ay = _sorted_median(u[:half]), _median(v[:half])
-        bx, by = _sorted_median(u[half:]), _median(v[half:])
+        ax, ay = _sorted_median(u[:half]), _median_into(v[:half], a)
+        bx, by = _sorted_median(u[half:]), _median_into(v[half:], a)
     else:
-        order = np.argsort(u, kind='mergesort')
-        ax, ay = _median(u[order[:half]]), _median(v[order[:half]])
-        bx, by = _median(u[order[half:]]), _median(v[order[half:]])
+        # the halves of a stable sort by u, by selection: the points below the
+        # half-th smallest u, then the tied ones in sensor order
+        a[:] = u
+        t = _select(a, half - 1)
+        ax, bx = _median_inplace(a[:half]), _median_inplace(a[half:])
+        ties = half
+        for i in range(n):
+            ties -= u[i] < t
+        lo_n, hi_n = 0, half
+        for i in range(n):
+            if u[i] < t or (u[i] == t and ties > 0):
+                ties -= u[i] == t
+                a[lo_n] = v[i]
+                lo_n += 1
+            else:
+                a[hi_n] = v[i]
+                hi_n += 1
+        ay, by = _median_inplace(a[:half]), _median_inplace(a[half:])
     d0x, d0y = bx - ax, by - ay
     norm = math.hypot(d0x, d0y)
     if norm < 1e-9:
         return False, 0.0, 0.0, 0.0, 0.0, math.inf, 0
     d0x /= norm
     d0y /= norm
-    r0 = (u - ax) * d0y - (v - ay) * d0x
-    start_cut = max(cutoff, 3.0 * 1.4826 * _median(np.abs(r0 - _median(r0))))
-    w = np.zeros(n)
+    r0 = w                  # the start residuals, then their weights in place
+    for i in range(n):
+        r0[i] = (u[i] - ax) * d0y - (v[i] - ay) * d0x
+    centre = _median_into(r0, a)
+    for i in range(n):
+        a[i] = abs(r0[i] - centre)
+    start_cut = max(cutoff, 3.0 * 1.4826 * _median_inplace(a))
     for i in range(n):
         if abs(r0[i]) < start_cut:
             q = r0[i] / start_cut
             w[i] = (1.0 - q * q) ** 2
+        else:
+            w[i] = 0.0
     ok, lcu, lcv, ldu, ldv, lrms, lcount = False, 0.0, 0.0, 0.0, 0.0, math.inf, 0
-    new_w = np.zeros(n)
     for _ in range(iterations):
         # weighted moments in one pass, about the first point (well conditioned)
         total = mu = mv = muu = mvv = muv = 0.0
@@ -543,11 +593,12 @@ def extract_into(x, z, p, out):
         _fail(out, REASON_NO_EXTENT, 0.0, n_valid)
         return
     n = n_valid
+    work = np.empty(3 * n)          # scratch of the medians and line fits
 
     # --- 1. top surfaces at both ends, shared slope -----------------------------------
     edge = max(10, int(0.04 * n))   # ~4 mm of a 100 mm line: top surface even off-centre
-    okl, _, _, ldu, ldv, _, _ = _fit_line(u0[:edge], h0[:edge], band)
-    okr, _, _, rdu, rdv, _, _ = _fit_line(u0[n - edge:], h0[n - edge:], band)
+    okl, _, _, ldu, ldv, _, _ = _fit_line(u0[:edge], h0[:edge], band, work)
+    okr, _, _, rdu, rdv, _, _ = _fit_line(u0[n - edge:], h0[n - edge:], band, work)
     if not (okl and okr):
         _fail(out, REASON_NO_TOP, 0.0, n_valid)
         return
@@ -565,8 +616,8 @@ def extract_into(x, z, p, out):
         c, s = math.cos(tilt), math.sin(tilt)
         for i in range(n):
             hl[i] = -u0[i] * s + h0[i] * c       # rotate by -tilt
-        lvl_l = _median(hl[:edge])
-        lvl_r = _median(hl[n - edge:])
+        lvl_l = _median_into(hl[:edge], work)
+        lvl_r = _median_into(hl[n - edge:], work)
         # only the outer runs: points of the top surfaces, not of a fill level
         run_l = _first_run(hl, lvl_l, band, True)
         run_r = _first_run(hl, lvl_r, band, False)
@@ -602,8 +653,8 @@ def extract_into(x, z, p, out):
     for i in range(n):
         ul[i] = u0[i] * c + h0[i] * s
         hl[i] = -u0[i] * s + h0[i] * c
-    top_l = _median(hl[:run_l])
-    top_r = _median(hl[n - run_r:])
+    top_l = _median_into(hl[:run_l], work)
+    top_r = _median_into(hl[n - run_r:], work)
     d = top_l - hl                          # depth below the left top surface, mm
     misalignment = top_r - top_l            # high-low: right top above the left one, mm
     sq, cnt_in, cnt_all = 0.0, 0, run_l + run_r
@@ -654,22 +705,30 @@ def extract_into(x, z, p, out):
     # --- 3. bevel walls ---------------------------------------------------------------
     gu, gd, gdf = ul[g0:g1], d[g0:g1], df[g0:g1]
     m_g = gu.size
-    deepest = _percentile(gdf, 95.0)
-    deep = gdf > deepest - 0.5
-    mid = _median(gu[deep]) if deep.any() else 0.5 * (gu[0] + gu[-1])
-    neg_gd = -gd
+    deepest = _percentile_into(gdf, 95.0, work)
+    n_deep = 0
+    for i in range(m_g):
+        if gdf[i] > deepest - 0.5:
+            work[n_deep] = gu[i]
+            n_deep += 1
+    mid = _median_inplace(work[:n_deep]) if n_deep else 0.5 * (gu[0] + gu[-1])
+    wall_u = np.empty(m_g)
+    wall_v = np.empty(m_g)
     walls = np.empty((2, 6))       # cu, cv, du, dv, rms, count
     for side in range(2):
-        if side == 0:
-            sel = gu < mid
-        else:
-            sel = gu > mid
-        sel &= (gdf > 0.15 * deepest) & (gdf < 0.85 * deepest)
-        if sel.sum() < 10:
+        # the wall's points: its side of the middle, between 15 and 85 % of the depth
+        n_wall = 0
+        for i in range(m_g):
+            if ((gu[i] < mid) if side == 0 else (gu[i] > mid)) and \
+                    gdf[i] > 0.15 * deepest and gdf[i] < 0.85 * deepest:
+                wall_u[n_wall] = gu[i]
+                wall_v[n_wall] = -gd[i]
+                n_wall += 1
+        if n_wall < 10:
             _fail_or_fill(out, REASON_WALL_FEW, 0.0,
                       n_valid, p, ul, d, run_l, run_r, top_l, misalignment, c, s, conf_tilt)
             return
-        okw, cu, cv, du, dv, rms, count = _fit_line(gu[sel], neg_gd[sel], band)
+        okw, cu, cv, du, dv, rms, count = _fit_line(wall_u[:n_wall], wall_v[:n_wall], band, work)
         if not okw or count < 8:
             _fail_or_fill(out, REASON_WALL_FIT, 0.0,
                       n_valid, p, ul, d, run_l, run_r, top_l, misalignment, c, s, conf_tilt)
@@ -715,7 +774,9 @@ def extract_into(x, z, p, out):
         on_r[i] = abs((gu[i] - rcu) * rdv - (-gd[i] - rcv) * rdu) < band and not under
         steady = abs(gd[i] - gdf[i]) < 3.0 * band          # not a spike
         bottom[i] = not on_l[i] and not on_r[i] and steady and gdf[i] > 0.5 * deepest
-    spacing = _median(u0[1:] - u0[:-1])
+    for i in range(n - 1):
+        work[i] = u0[i + 1] - u0[i]
+    spacing = _median_inplace(work[:n - 1])
     kind = KIND_EMPTY
     thickness = root_face = fill_depth = root_offset = math.nan
     conf_thick = conf_face = conf_offset = 0.0
