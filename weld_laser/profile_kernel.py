@@ -356,13 +356,12 @@ def _median_filter(d, taps):
     out = np.empty(n)
     half = taps // 2
     if taps == 5 and n >= 5:
-        for i in range(n):
-            a = d[max(i - 2, 0)]
-            b = d[max(i - 1, 0)]
-            c = d[i]
-            e = d[min(i + 1, n - 1)]
-            f = d[min(i + 2, n - 1)]
-            out[i] = _median5(a, b, c, e, f)
+        # the interior without index clamps: branch-free, so LLVM vectorises it
+        for i in range(2, n - 2):
+            out[i] = _median5(d[i - 2], d[i - 1], d[i], d[i + 1], d[i + 2])
+        for i in (0, 1, n - 2, n - 1):
+            out[i] = _median5(d[max(i - 2, 0)], d[max(i - 1, 0)], d[i],
+                              d[min(i + 1, n - 1)], d[min(i + 2, n - 1)])
         return out
     window = np.empty(taps)
     for i in range(n):
@@ -383,24 +382,11 @@ def _median_filter(d, taps):
 
 @_jit
 def _median5(a, b, c, d, e):
-    """Median of five values by a min/max network (no branches on data order)."""
-    # drop the minimum of the lower pair-maxima and the maximum of the upper, twice
-    if a > b:
-        a, b = b, a
-    if d > e:
-        d, e = e, d
-    if a > d:
-        a, d = d, a
-        b, e = e, b
-    # a is below three others: drop it; the median of b, c, d, e is the 2nd of them
-    if c > b:
-        b, c = c, b
-    # now c <= b; pairs (c, b) and (d, e) sorted; a discarded
-    if c > d:
-        c, d = d, c
-        b, e = e, b
-    # c is below three others (b, d, e): drop it; median = min(b, d)
-    return min(b, d)
+    """Median of five values by min/max only (no branches on data order): the
+    larger of the two pair minima and the smaller of the two pair maxima are
+    the middle two of the first four values, and the median of five is the
+    median of those two and ``e``."""
+    return _median3(e, max(min(a, b), min(c, d)), min(max(a, b), max(c, d)))
 
 
 @_jit
@@ -573,18 +559,16 @@ def extract_into(x, z, p, out):
         out: Result row (``N_OUT``), overwritten.
     """
     n_all = x.size
-    ok = np.isfinite(x) & np.isfinite(z)
-    n_valid = int(ok.sum())
+    u0 = np.empty(n_all)
+    h0 = np.empty(n_all)
+    n_valid = 0
+    for i in range(n_all):      # compaction without a branch: a point is kept by counting it
+        u0[n_valid], h0[n_valid] = x[i], -z[i]
+        n_valid += math.isfinite(x[i]) and math.isfinite(z[i])
     if n_valid < p[P_MIN_POINTS]:
         _fail(out, REASON_FEW_POINTS, n_valid, n_valid)
         return
-    u0 = np.empty(n_valid)
-    h0 = np.empty(n_valid)
-    k = 0
-    for i in range(n_all):
-        if ok[i]:
-            u0[k], h0[k] = x[i], -z[i]
-            k += 1
+    u0, h0 = u0[:n_valid], h0[:n_valid]
     if u0[-1] < u0[0]:
         u0, h0 = u0[::-1].copy(), h0[::-1].copy()
     band = p[P_BAND]
