@@ -256,9 +256,19 @@ def _fit_line(u, v, band, work, iterations=6):
     for i in range(n):
         r0[i] = (u[i] - ax) * d0y - (v[i] - ay) * d0x
     centre = _median_into(r0, a)
+    # start window: 3 robust sigmas (1.4826 MAD), at least the cutoff. The MAD
+    # is only needed when it widens the window: if more than half of the
+    # deviations give at most the cutoff, so does their median (the scaling is
+    # monotonic), and the selection is skipped
+    scale = 3.0 * 1.4826
+    within = 0
     for i in range(n):
         a[i] = abs(r0[i] - centre)
-    start_cut = max(cutoff, 3.0 * 1.4826 * _median_inplace(a))
+        within += scale * a[i] <= cutoff
+    if within > n // 2:
+        start_cut = cutoff
+    else:
+        start_cut = max(cutoff, scale * _median_inplace(a))
     for i in range(n):
         if abs(r0[i]) < start_cut:
             q = r0[i] / start_cut
