@@ -60,51 +60,102 @@ N_PARAMS = 13
 
 
 @_jit
+def _median3(x, y, w):
+    """Median of three values."""
+    return max(min(x, y), min(max(x, y), w))
+
+
+@_jit
 def _select(a, k):
-    """k-th smallest of ``a`` (0-based), reordering ``a`` in place (quickselect,
-    median-of-three pivot: linear also on sorted input, where numba's
-    np.median degrades)."""
+    """k-th smallest of ``a`` (0-based), reordering ``a`` in place: afterwards
+    ``a[:k] <= a[k] <= a[k + 1:]``.
+
+    Quickselect with a branch-free partition: every element is swapped
+    unconditionally and the boundary advances by the comparison, which compiles
+    to conditional moves instead of a branch per element that the CPU
+    mispredicts on noisy data (about 3x faster). The pivot is the median of
+    three (a small range) or of three medians of three (Tukey's ninther) of
+    evenly spaced samples: linear also on sorted input (where numba's
+    np.median degrades) and on the rising-then-falling depths of a groove. A
+    partition that leaves nothing below the pivot splits off the values equal
+    to it, so ties cannot stall the search; should an input still defeat the
+    pivots, the rest is sorted (bounded work, same result).
+    """
     lo, hi = 0, a.size - 1
-    while hi > lo:
-        mid = (lo + hi) // 2
-        # median of three to a[mid], the pivot
-        if a[mid] < a[lo]:
-            a[mid], a[lo] = a[lo], a[mid]
-        if a[hi] < a[lo]:
-            a[hi], a[lo] = a[lo], a[hi]
-        if a[hi] < a[mid]:
-            a[hi], a[mid] = a[mid], a[hi]
-        pivot = a[mid]
-        i, j = lo, hi
-        while i <= j:
-            while a[i] < pivot:
-                i += 1
-            while a[j] > pivot:
-                j -= 1
-            if i <= j:
-                a[i], a[j] = a[j], a[i]
-                i += 1
-                j -= 1
-        if k <= j:
-            hi = j
-        elif k >= i:
-            lo = i
-        else:
+    budget, m = 8, a.size
+    while m > 1:            # about twice the passes a random input needs
+        budget += 2
+        m //= 2
+    while hi - lo > 8:
+        budget -= 1
+        if budget < 0:
+            a[lo:hi + 1].sort()
             return a[k]
+        step = (hi - lo) // 8
+        if step >= 8:
+            pivot = _median3(_median3(a[lo], a[lo + step], a[lo + 2 * step]),
+                             _median3(a[lo + 3 * step], a[lo + 4 * step], a[lo + 5 * step]),
+                             _median3(a[lo + 6 * step], a[lo + 7 * step], a[hi]))
+        else:
+            pivot = _median3(a[lo + 2 * step], a[lo + 4 * step], a[hi - 2 * step])
+        # a[lo:s] < pivot <= a[s:hi + 1]
+        s = lo
+        for i in range(lo, hi + 1):
+            v = a[i]
+            a[i] = a[s]
+            a[s] = v
+            s += v < pivot
+        if k < s:
+            hi = s - 1
+        elif s > lo:
+            lo = s
+        else:
+            # nothing below the pivot: a[lo:e] == pivot < a[e:hi + 1]
+            e = lo
+            for i in range(lo, hi + 1):
+                v = a[i]
+                a[i] = a[e]
+                a[e] = v
+                e += v <= pivot
+            if k < e:
+                return pivot
+            lo = e
+    # a few values left: insertion sort
+    for i in range(lo + 1, hi + 1):
+        v = a[i]
+        j = i - 1
+        while j >= lo and a[j] > v:
+            a[j + 1] = a[j]
+            j -= 1
+        a[j + 1] = v
     return a[k]
 
 
 @_jit
-def _median(v):
-    """Median (the mean of the middle two for an even count), as np.median."""
-    n = v.size
-    a = v.copy()
+def _median_inplace(a):
+    """Median (the mean of the middle two for an even count), as np.median;
+    reorders ``a``."""
+    n = a.size
     k = n // 2
     upper = _select(a, k)
     if n % 2:
         return upper
     # the lower middle is the largest value left of k
     return 0.5 * (upper + a[:k].max())
+
+
+@_jit
+def _median_into(v, work):
+    """Median of ``v``, using ``work`` (at least ``v.size`` values) as scratch."""
+    a = work[:v.size]
+    a[:] = v
+    return _median_inplace(a)
+
+
+@_jit
+def _median(v):
+    """Median of ``v`` (a copy is reordered)."""
+    return _median_inplace(v.copy())
 
 
 @_jit
@@ -118,8 +169,15 @@ def _sorted_median(v):
 @_jit
 def _percentile(v, q):
     """q-th percentile with linear interpolation, as np.percentile."""
+    return _percentile_into(v, q, np.empty(v.size))
+
+
+@_jit
+def _percentile_into(v, q, work):
+    """:func:`_percentile`, using ``work`` (at least ``v.size`` values) as scratch."""
     n = v.size
-    a = v.copy()
+    a = work[:n]
+    a[:] = v
     pos = q / 100.0 * (n - 1)
     k = int(math.floor(pos))
     low = _select(a, k)
@@ -137,11 +195,17 @@ def _quality(rms, noise):
 
 
 @_jit
-def _fit_line(u, v, band, iterations=6):
+def _fit_line(u, v, band, work, iterations=6):
     """Orthogonal line with Tukey-biweight reweighting (cutoff = 2 x inlier band).
 
-    Robust start: the line through the medians of the two halves, then a wide
-    Tukey window that the iterations narrow to the final cutoff.
+    Robust start: the line through the medians of the two halves (by ``u``),
+    then a wide Tukey window that the iterations narrow to the final cutoff.
+
+    Args:
+        u, v: The points (any order).
+        band: Inlier band, mm.
+        work: Scratch of at least ``3 * u.size`` values (overwritten).
+        iterations: Most reweighting iterations.
 
     Returns:
         ``(ok, cu, cv, du, dv, rms, count)``: centroid, unit direction
@@ -152,33 +216,66 @@ def _fit_line(u, v, band, iterations=6):
         return False, 0.0, 0.0, 0.0, 0.0, math.inf, 0
     cutoff = 2.0 * band
     half = n // 2
+    a = work[:n]
+    w = work[n:2 * n]
+    new_w = work[2 * n:3 * n]
     ascending = True
     for i in range(1, n):
         if u[i] < u[i - 1]:
             ascending = False
             break
     if ascending:      # sensor order is nearly always ascending: no sort needed
-        ax, ay = _sorted_median(u[:half]), _median(v[:half])
-        bx, by = _sorted_median(u[half:]), _median(v[half:])
+        ax, ay = _sorted_median(u[:half]), _median_into(v[:half], a)
+        bx, by = _sorted_median(u[half:]), _median_into(v[half:], a)
     else:
-        order = np.argsort(u, kind='mergesort')
-        ax, ay = _median(u[order[:half]]), _median(v[order[:half]])
-        bx, by = _median(u[order[half:]]), _median(v[order[half:]])
+        # the halves of a stable sort by u, by selection: the points below the
+        # half-th smallest u, then the tied ones in sensor order
+        a[:] = u
+        t = _select(a, half - 1)
+        ax, bx = _median_inplace(a[:half]), _median_inplace(a[half:])
+        ties = half
+        for i in range(n):
+            ties -= u[i] < t
+        lo_n, hi_n = 0, half
+        for i in range(n):
+            if u[i] < t or (u[i] == t and ties > 0):
+                ties -= u[i] == t
+                a[lo_n] = v[i]
+                lo_n += 1
+            else:
+                a[hi_n] = v[i]
+                hi_n += 1
+        ay, by = _median_inplace(a[:half]), _median_inplace(a[half:])
     d0x, d0y = bx - ax, by - ay
     norm = math.hypot(d0x, d0y)
     if norm < 1e-9:
         return False, 0.0, 0.0, 0.0, 0.0, math.inf, 0
     d0x /= norm
     d0y /= norm
-    r0 = (u - ax) * d0y - (v - ay) * d0x
-    start_cut = max(cutoff, 3.0 * 1.4826 * _median(np.abs(r0 - _median(r0))))
-    w = np.zeros(n)
+    r0 = w                  # the start residuals, then their weights in place
+    for i in range(n):
+        r0[i] = (u[i] - ax) * d0y - (v[i] - ay) * d0x
+    centre = _median_into(r0, a)
+    # start window: 3 robust sigmas (1.4826 MAD), at least the cutoff. The MAD
+    # is only needed when it widens the window: if more than half of the
+    # deviations give at most the cutoff, so does their median (the scaling is
+    # monotonic), and the selection is skipped
+    scale = 3.0 * 1.4826
+    within = 0
+    for i in range(n):
+        a[i] = abs(r0[i] - centre)
+        within += scale * a[i] <= cutoff
+    if within > n // 2:
+        start_cut = cutoff
+    else:
+        start_cut = max(cutoff, scale * _median_inplace(a))
     for i in range(n):
         if abs(r0[i]) < start_cut:
             q = r0[i] / start_cut
             w[i] = (1.0 - q * q) ** 2
+        else:
+            w[i] = 0.0
     ok, lcu, lcv, ldu, ldv, lrms, lcount = False, 0.0, 0.0, 0.0, 0.0, math.inf, 0
-    new_w = np.zeros(n)
     for _ in range(iterations):
         # weighted moments in one pass, about the first point (well conditioned)
         total = mu = mv = muu = mvv = muv = 0.0
@@ -269,13 +366,12 @@ def _median_filter(d, taps):
     out = np.empty(n)
     half = taps // 2
     if taps == 5 and n >= 5:
-        for i in range(n):
-            a = d[max(i - 2, 0)]
-            b = d[max(i - 1, 0)]
-            c = d[i]
-            e = d[min(i + 1, n - 1)]
-            f = d[min(i + 2, n - 1)]
-            out[i] = _median5(a, b, c, e, f)
+        # the interior without index clamps: branch-free, so LLVM vectorises it
+        for i in range(2, n - 2):
+            out[i] = _median5(d[i - 2], d[i - 1], d[i], d[i + 1], d[i + 2])
+        for i in (0, 1, n - 2, n - 1):
+            out[i] = _median5(d[max(i - 2, 0)], d[max(i - 1, 0)], d[i],
+                              d[min(i + 1, n - 1)], d[min(i + 2, n - 1)])
         return out
     window = np.empty(taps)
     for i in range(n):
@@ -296,24 +392,11 @@ def _median_filter(d, taps):
 
 @_jit
 def _median5(a, b, c, d, e):
-    """Median of five values by a min/max network (no branches on data order)."""
-    # drop the minimum of the lower pair-maxima and the maximum of the upper, twice
-    if a > b:
-        a, b = b, a
-    if d > e:
-        d, e = e, d
-    if a > d:
-        a, d = d, a
-        b, e = e, b
-    # a is below three others: drop it; the median of b, c, d, e is the 2nd of them
-    if c > b:
-        b, c = c, b
-    # now c <= b; pairs (c, b) and (d, e) sorted; a discarded
-    if c > d:
-        c, d = d, c
-        b, e = e, b
-    # c is below three others (b, d, e): drop it; median = min(b, d)
-    return min(b, d)
+    """Median of five values by min/max only (no branches on data order): the
+    larger of the two pair minima and the smaller of the two pair maxima are
+    the middle two of the first four values, and the median of five is the
+    median of those two and ``e``."""
+    return _median3(e, max(min(a, b), min(c, d)), min(max(a, b), max(c, d)))
 
 
 @_jit
@@ -486,18 +569,16 @@ def extract_into(x, z, p, out):
         out: Result row (``N_OUT``), overwritten.
     """
     n_all = x.size
-    ok = np.isfinite(x) & np.isfinite(z)
-    n_valid = int(ok.sum())
+    u0 = np.empty(n_all)
+    h0 = np.empty(n_all)
+    n_valid = 0
+    for i in range(n_all):      # compaction without a branch: a point is kept by counting it
+        u0[n_valid], h0[n_valid] = x[i], -z[i]
+        n_valid += math.isfinite(x[i]) and math.isfinite(z[i])
     if n_valid < p[P_MIN_POINTS]:
         _fail(out, REASON_FEW_POINTS, n_valid, n_valid)
         return
-    u0 = np.empty(n_valid)
-    h0 = np.empty(n_valid)
-    k = 0
-    for i in range(n_all):
-        if ok[i]:
-            u0[k], h0[k] = x[i], -z[i]
-            k += 1
+    u0, h0 = u0[:n_valid], h0[:n_valid]
     if u0[-1] < u0[0]:
         u0, h0 = u0[::-1].copy(), h0[::-1].copy()
     band = p[P_BAND]
@@ -506,11 +587,12 @@ def extract_into(x, z, p, out):
         _fail(out, REASON_NO_EXTENT, 0.0, n_valid)
         return
     n = n_valid
+    work = np.empty(3 * n)          # scratch of the medians and line fits
 
     # --- 1. top surfaces at both ends, shared slope -----------------------------------
     edge = max(10, int(0.04 * n))   # ~4 mm of a 100 mm line: top surface even off-centre
-    okl, _, _, ldu, ldv, _, _ = _fit_line(u0[:edge], h0[:edge], band)
-    okr, _, _, rdu, rdv, _, _ = _fit_line(u0[n - edge:], h0[n - edge:], band)
+    okl, _, _, ldu, ldv, _, _ = _fit_line(u0[:edge], h0[:edge], band, work)
+    okr, _, _, rdu, rdv, _, _ = _fit_line(u0[n - edge:], h0[n - edge:], band, work)
     if not (okl and okr):
         _fail(out, REASON_NO_TOP, 0.0, n_valid)
         return
@@ -528,8 +610,8 @@ def extract_into(x, z, p, out):
         c, s = math.cos(tilt), math.sin(tilt)
         for i in range(n):
             hl[i] = -u0[i] * s + h0[i] * c       # rotate by -tilt
-        lvl_l = _median(hl[:edge])
-        lvl_r = _median(hl[n - edge:])
+        lvl_l = _median_into(hl[:edge], work)
+        lvl_r = _median_into(hl[n - edge:], work)
         # only the outer runs: points of the top surfaces, not of a fill level
         run_l = _first_run(hl, lvl_l, band, True)
         run_r = _first_run(hl, lvl_r, band, False)
@@ -565,8 +647,8 @@ def extract_into(x, z, p, out):
     for i in range(n):
         ul[i] = u0[i] * c + h0[i] * s
         hl[i] = -u0[i] * s + h0[i] * c
-    top_l = _median(hl[:run_l])
-    top_r = _median(hl[n - run_r:])
+    top_l = _median_into(hl[:run_l], work)
+    top_r = _median_into(hl[n - run_r:], work)
     d = top_l - hl                          # depth below the left top surface, mm
     misalignment = top_r - top_l            # high-low: right top above the left one, mm
     sq, cnt_in, cnt_all = 0.0, 0, run_l + run_r
@@ -617,22 +699,30 @@ def extract_into(x, z, p, out):
     # --- 3. bevel walls ---------------------------------------------------------------
     gu, gd, gdf = ul[g0:g1], d[g0:g1], df[g0:g1]
     m_g = gu.size
-    deepest = _percentile(gdf, 95.0)
-    deep = gdf > deepest - 0.5
-    mid = _median(gu[deep]) if deep.any() else 0.5 * (gu[0] + gu[-1])
-    neg_gd = -gd
+    deepest = _percentile_into(gdf, 95.0, work)
+    n_deep = 0
+    for i in range(m_g):
+        if gdf[i] > deepest - 0.5:
+            work[n_deep] = gu[i]
+            n_deep += 1
+    mid = _median_inplace(work[:n_deep]) if n_deep else 0.5 * (gu[0] + gu[-1])
+    wall_u = np.empty(m_g)
+    wall_v = np.empty(m_g)
     walls = np.empty((2, 6))       # cu, cv, du, dv, rms, count
     for side in range(2):
-        if side == 0:
-            sel = gu < mid
-        else:
-            sel = gu > mid
-        sel &= (gdf > 0.15 * deepest) & (gdf < 0.85 * deepest)
-        if sel.sum() < 10:
+        # the wall's points: its side of the middle, between 15 and 85 % of the depth
+        n_wall = 0
+        for i in range(m_g):
+            if ((gu[i] < mid) if side == 0 else (gu[i] > mid)) and \
+                    gdf[i] > 0.15 * deepest and gdf[i] < 0.85 * deepest:
+                wall_u[n_wall] = gu[i]
+                wall_v[n_wall] = -gd[i]
+                n_wall += 1
+        if n_wall < 10:
             _fail_or_fill(out, REASON_WALL_FEW, 0.0,
                       n_valid, p, ul, d, run_l, run_r, top_l, misalignment, c, s, conf_tilt)
             return
-        okw, cu, cv, du, dv, rms, count = _fit_line(gu[sel], neg_gd[sel], band)
+        okw, cu, cv, du, dv, rms, count = _fit_line(wall_u[:n_wall], wall_v[:n_wall], band, work)
         if not okw or count < 8:
             _fail_or_fill(out, REASON_WALL_FIT, 0.0,
                       n_valid, p, ul, d, run_l, run_r, top_l, misalignment, c, s, conf_tilt)
@@ -678,7 +768,9 @@ def extract_into(x, z, p, out):
         on_r[i] = abs((gu[i] - rcu) * rdv - (-gd[i] - rcv) * rdu) < band and not under
         steady = abs(gd[i] - gdf[i]) < 3.0 * band          # not a spike
         bottom[i] = not on_l[i] and not on_r[i] and steady and gdf[i] > 0.5 * deepest
-    spacing = _median(u0[1:] - u0[:-1])
+    for i in range(n - 1):
+        work[i] = u0[i + 1] - u0[i]
+    spacing = _median_inplace(work[:n - 1])
     kind = KIND_EMPTY
     thickness = root_face = fill_depth = root_offset = math.nan
     conf_thick = conf_face = conf_offset = 0.0
