@@ -38,7 +38,7 @@ visible, else at the bevels' meeting point (zero gap) or the fill surface.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
@@ -287,48 +287,19 @@ def _finish_area_rows(rows: np.ndarray, reference: VGroove | None) -> None:
         row[pk.OUT_FC + 4] = 0.5 * row[pk.OUT_CONF]     # seam: the open area's centroid
 
 
-def _new(cls, template: dict, values: dict):
-    """An instance of the frozen dataclass ``cls``: ``template`` (every field, in
-    field order) updated by ``values``, without the generated ``__init__``. That
-    one sets each field through ``object.__setattr__``, most of the per-profile
-    Python time for the 19 fields of :class:`ProfileFeatures`; the instance is
-    the same (attributes and their order, equality, repr, frozen)."""
-    obj = object.__new__(cls)
-    obj.__dict__.update(template)
-    obj.__dict__.update(values)
-    return obj
-
-
-_FIELDS = tuple(f.name for f in fields(ProfileFeatures))
-assert tuple(f.name for f in fields(FeatureConfidence)) == _CONFIDENCE_FIELDS
-#: Templates of :func:`_new`: an invalid profile (the defaults; its key points are
-#: set per instance, being mutable) and a valid one (every field set per row).
-_INVALID = {f.name: f.default for f in fields(ProfileFeatures)}
-_INVALID['feature_confidence'] = FeatureConfidence()     # frozen: one instance serves all
-_VALID = dict.fromkeys(_FIELDS)
-_VALID['valid'] = True
-assert set(_FIELDS) == set(_COLUMNS) | {'valid', 'reason', 'kind', 'feature_confidence',
-                                        'key_points_mm', 'points_used'}   # all set by _from_row
-
-
 def _from_row(row: np.ndarray, params: ExtractionParams) -> ProfileFeatures:
     """The dataclass of one kernel result row."""
     values = row.tolist()
     points = int(values[pk.OUT_POINTS])
     reason = int(values[pk.OUT_REASON])
     if reason:
-        return _new(ProfileFeatures, _INVALID, {
-            'valid': False, 'points_used': points, 'key_points_mm': np.full((6, 2), np.nan),
-            'reason': _REASONS[reason](values[pk.OUT_REASON_VALUE], params)})
-    fc = _new(FeatureConfidence, {}, dict(zip(_CONFIDENCE_FIELDS,
-                                              values[pk.OUT_FC:pk.OUT_FC + 7])))
-    out = {name: values[i] for name, i in _COLUMNS.items()}
-    out['reason'] = ''
-    out['kind'] = 'empty' if values[pk.OUT_KIND] == pk.KIND_EMPTY else 'filled'
-    out['feature_confidence'] = fc
-    out['key_points_mm'] = row[pk.OUT_KEY:pk.OUT_KEY + 12].reshape(6, 2)
-    out['points_used'] = points
-    return _new(ProfileFeatures, _VALID, out)
+        return ProfileFeatures(valid=False, points_used=points,
+                               reason=_REASONS[reason](values[pk.OUT_REASON_VALUE], params))
+    fc = FeatureConfidence(*values[pk.OUT_FC:pk.OUT_FC + 7])
+    return ProfileFeatures(
+        valid=True, kind='empty' if values[pk.OUT_KIND] == pk.KIND_EMPTY else 'filled',
+        feature_confidence=fc, key_points_mm=row[pk.OUT_KEY:pk.OUT_KEY + 12].reshape(6, 2),
+        points_used=points, **{name: values[i] for name, i in _COLUMNS.items()})
 
 
 def _as_profiles(x_mm, z_mm, ndim: int) -> tuple[np.ndarray, np.ndarray]:
