@@ -445,7 +445,8 @@ class Sequencer(Node):
                 # re-plan up to the start of the cap; a cap once begun is welded as
                 # planned (its beads stand above the top, no groove left to measure)
                 self._set_status(JobState.SCANNING, f'joint {sequence}: re-scanning after '
-                                                    f'pass {done}')
+                                                    f'pass {done}',
+                                 progress=job_progress(index, count, done, total))
                 try:
                     rescan = self._measure(sequence, seam_frame, length_mm, settings,
                                            rescan=True)
