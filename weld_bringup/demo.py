@@ -42,7 +42,9 @@ class DemoOptions:
         procedure_file: WPS YAML.
         first_joint: Sequence number to start from (0: the first).
         ready_timeout_s: Wall time allowed for the graph to come up, s.
-        job_timeout_s: Wall time allowed for the whole job, s.
+        job_timeout_s: Wall time allowed for the whole job, s (a safety net: every
+            step has its own timeout; three hours, as the paper's three joints
+            took 61 min at load 12-25 on the 2-core VM and the job was cut).
         overrides: Extra parameter overrides (``node.param`` or ``param``).
         echo_nodes: Print the nodes' output too (else it goes to logs/ only).
     """
@@ -53,7 +55,7 @@ class DemoOptions:
     procedure_file: Path = CONFIG_DIR / 'wps' / 'paper_table_3_8.yaml'
     first_joint: int = 0
     ready_timeout_s: float = 180.0
-    job_timeout_s: float = 3600.0
+    job_timeout_s: float = 10800.0
     overrides: tuple[tuple[str, object], ...] = ()
     echo_nodes: bool = False
 

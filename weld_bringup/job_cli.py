@@ -56,7 +56,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     demo.add_argument('--runs-dir', default='runs', help='where runs/<stamp>/ is written')
     demo.add_argument('--first-joint', type=int, default=0,
                       help='sequence number to start from (resume a job)')
-    demo.add_argument('--timeout', type=float, default=3600.0, help='wall-time limit of the job, s')
+    demo.add_argument('--timeout', type=float, default=DemoOptions.job_timeout_s,
+                      help='wall-time limit of the job, s (default %(default).0f)')
     demo.add_argument('-p', '--param', action='append', type=_override, default=[],
                       metavar='NODE.PARAM:=VALUE', help='parameter override (repeatable)')
     demo.add_argument('--echo-nodes', action='store_true',
