@@ -172,6 +172,7 @@ def run_job(options: DemoOptions, say=print) -> tuple[int, Path]:
                 outcome['error'] = 'the sequencer rejected the job'
                 done.set()
                 return
+            outcome['handle'] = handle
             handle.get_result_async().add_done_callback(
                 lambda f: (outcome.__setitem__('result', f.result().result), done.set()))
 
@@ -188,6 +189,8 @@ def run_job(options: DemoOptions, say=print) -> tuple[int, Path]:
                 break
         if outcome['error'] is not None:
             say(f'weld demo: {outcome["error"]}')
+            if supervisor.failed is None or supervisor.failed.name != 'sequencer':
+                _cancel_job(outcome.get('handle'), done, say)
         else:
             _wait_for_final_status(recorder)
         time.sleep(1.0)  # the last joint records travel on their own topic
@@ -212,6 +215,18 @@ def run_job(options: DemoOptions, say=print) -> tuple[int, Path]:
     code = write_outputs(run_dir, options, wall_time_s, say)
     ok = result is not None and result.success and code == 0
     return (0 if ok else 1), run_dir
+
+
+def _cancel_job(handle, done: threading.Event, say, timeout_s: float = 120.0) -> None:
+    """Cancel a running job and wait for its end, so that the sequencer takes the arc
+    off, stops on a ramp and retracts before the graph is torn down (and the bag
+    holds that end)."""
+    if handle is None:
+        return
+    say('weld demo: cancelling the job (arc off, stop, retract)')
+    handle.cancel_goal_async()
+    if not done.wait(timeout_s):
+        say(f'weld demo: the job did not end within {timeout_s:.0f} s of the cancel')
 
 
 def _wait_for_final_status(recorder, timeout_s: float = 60.0) -> bool:
