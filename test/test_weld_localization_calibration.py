@@ -86,7 +86,8 @@ def test_camera_calibration_names_outliers(board_images):
 def test_too_few_images_and_bad_yaml(tmp_path):
     with pytest.raises(CalibrationError, match='usable image'):
         calibrate_camera({'a.png': None}, BOARD, SQUARE)
-    with pytest.raises(CalibrationError, match='does not exist'):
+    with pytest.raises(CalibrationError, match="cannot read camera calibration '.*none.yaml': "
+                                               "No such file"):
         read_camera_info(tmp_path / 'none.yaml')
     bad = tmp_path / 'bad.yaml'
     bad.write_text('camera_matrix: {rows: 3, cols: 3, data: [1, 2]}\nimage_width: 1\n')

@@ -18,6 +18,7 @@ import numpy as np
 import yaml
 
 from weld_core.files import write_text_atomic
+from weld_core.yaml_io import read_yaml_mapping
 
 from weld_localization.errors import CalibrationError, ImageReadError
 
@@ -230,14 +231,7 @@ def read_camera_info(path: str | os.PathLike) -> CameraCalibration:
     Raises:
         CalibrationError: Missing file, missing fields, wrong matrix sizes or model.
     """
-    try:
-        document = yaml.safe_load(Path(path).read_text())
-    except FileNotFoundError as exc:
-        raise CalibrationError(f'camera calibration {str(path)!r} does not exist') from exc
-    except (OSError, yaml.YAMLError) as exc:
-        raise CalibrationError(f'camera calibration {str(path)!r}: {exc}') from exc
-    if not isinstance(document, dict):
-        raise CalibrationError(f'camera calibration {str(path)!r} is not a YAML mapping')
+    document = read_yaml_mapping(path, CalibrationError, f'camera calibration {str(path)!r}')
 
     def matrix(key: str, shape: tuple[int, int]) -> np.ndarray:
         entry = document.get(key)

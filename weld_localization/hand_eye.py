@@ -38,6 +38,7 @@ import numpy as np
 import yaml
 
 from weld_core.frames import Pose, homogeneous, invert_homogeneous, rotation_angle_deg
+from weld_core.yaml_io import read_yaml, read_yaml_mapping
 from weld_localization.camera_calibration import (CameraCalibration, board_object_points,
                                                   find_board_corners, write_text_atomically)
 from weld_localization.errors import CalibrationError, DegenerateMotionError, ImageReadError
@@ -266,10 +267,7 @@ def read_pose_file(path: str | os.PathLike) -> list[PoseRecord]:
                                        ('x_mm', 'y_mm', 'z_mm', 'a_deg', 'b_deg', 'c_deg')]
                 rows.append(entry)
     else:
-        try:
-            document = yaml.safe_load(file.read_text())
-        except yaml.YAMLError as exc:
-            raise CalibrationError(f'poses file {str(file)!r}: {exc}') from exc
+        document = read_yaml(file, CalibrationError, f'poses file {str(file)!r}')
         if not isinstance(document, dict) or not isinstance(document.get('poses'), list):
             raise CalibrationError(f'poses file {str(file)!r} needs a top-level "poses" list')
         rows = document['poses']
@@ -464,16 +462,9 @@ def read_hand_eye(path: str | os.PathLike) -> Pose:
     Raises:
         CalibrationError: Missing file or fields.
     """
-    try:
-        document = yaml.safe_load(Path(path).read_text())
-    except FileNotFoundError as exc:
-        raise CalibrationError(f'hand-eye file {str(path)!r} does not exist') from exc
-    except (OSError, yaml.YAMLError) as exc:
-        raise CalibrationError(f'hand-eye file {str(path)!r}: {exc}') from exc
-    if isinstance(document, dict) and isinstance(document.get('hand_eye'), dict):
+    document = read_yaml_mapping(path, CalibrationError, f'hand-eye file {str(path)!r}')
+    if isinstance(document.get('hand_eye'), dict):
         document = document['hand_eye']
-    if not isinstance(document, dict):
-        raise CalibrationError(f'hand-eye file {str(path)!r} is not a YAML mapping')
     try:
         if 'matrix' in document:
             matrix = np.asarray(document['matrix'], dtype=float).reshape(4, 4)

@@ -4,8 +4,9 @@ Subscribes ``/sim/tcp_pose_true`` (PoseStamped, base, m). Publishes
 ``/welder/state`` (WelderState: touching, arc, wire feed m/s, current A,
 voltage V) at ``state_rate_hz`` of the node clock, stamped with the last true
 pose processed (the sim time its touch input holds at); ``/sim/deposits`` (the
-deposit grids, latched, at most ``deposit_rate_hz`` when they change), which
-the profiler renders; and ``/sim/ground_truth`` (JSON, latched: scene truth and
+deposit grids, latched, when they change: at most ``deposit_rate_hz`` per
+wall-clock second while welding, and once at arc off), which the profiler
+renders; and ``/sim/ground_truth`` (JSON, latched: scene truth and
 fill, for tests and benchmarks). Serves ``/welder/set_arc`` (SetArc): arc on
 only with the wire at the work and sane parameters, else success=false with
 the reason.
@@ -23,6 +24,7 @@ machine.
 from __future__ import annotations
 
 from geometry_msgs.msg import PoseStamped
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_msgs.msg import String
 
@@ -51,8 +53,11 @@ class SimWelderNode(Node):
         values, self.scene, truth, _ = start_sim_node(self, [
             Param('state_rate_hz', 100.0, 'Rate of /welder/state in node-clock time, Hz',
                   1.0, 1000.0),
-            Param('deposit_rate_hz', 10.0, 'Highest rate of /sim/deposits and /sim/ground_truth '
-                  'updates while welding, Hz', 0.1, 100.0),
+            # wall clock: each update costs ~10 ms (JSON, zlib) here and in every reader,
+            # which a sim-time rate multiplies by the fast mode's speed-up
+            Param('deposit_rate_hz', 2.0, 'Highest rate of /sim/deposits and /sim/ground_truth '
+                  'updates while welding, per wall-clock second, Hz (arc off publishes the '
+                  'final deposit at once)', 0.1, 100.0),
             Param('deposition_coefficient', PAPER_DEPOSITION_COEFFICIENT,
                   'Deposited / melted wire volume (the paper a_H)', 0.5, 1.5, read_only=True),
             Param('bead_width_mm', 6.0, 'Natural bead width without weaving, mm', 1.0, 30.0,
@@ -83,8 +88,9 @@ class SimWelderNode(Node):
         self._pace = PacePublisher(self, values['pace_lead_s'])
         self.create_service(SetArc, '/welder/set_arc', self._on_set_arc)
         self._state_timer = self.create_timer(1.0 / values['state_rate_hz'], self._publish_state)
+        self._wall_clock = Clock(clock_type=ClockType.STEADY_TIME)
         self._deposit_timer = self.create_timer(1.0 / values['deposit_rate_hz'],
-                                                self._publish_deposits)
+                                                self._publish_deposits, clock=self._wall_clock)
         self.add_post_set_parameters_callback(self._on_params)
         self._publish_deposits(force=True)
         self.get_logger().info(f'scene {self.scene.name!r}: wire {spec.wire_diameter_mm} mm, '
@@ -97,7 +103,8 @@ class SimWelderNode(Node):
                 self._state_timer = self.create_timer(1.0 / p.value, self._publish_state)
             elif p.name == 'deposit_rate_hz':
                 self.destroy_timer(self._deposit_timer)
-                self._deposit_timer = self.create_timer(1.0 / p.value, self._publish_deposits)
+                self._deposit_timer = self.create_timer(1.0 / p.value, self._publish_deposits,
+                                                        clock=self._wall_clock)
             elif p.name == 'arc_break_distance_mm':
                 self._break_mm = p.value
 
@@ -114,6 +121,7 @@ class SimWelderNode(Node):
             if distance > self._break_mm:
                 self.get_logger().warning(f'arc broke: wire tip {distance:.1f} mm from the work')
                 self._arc = SetArc.Request()
+                self._publish_deposits()
             elif self._last_t is not None and t > self._last_t:
                 dt = min(t - self._last_t, _MAX_STEP_S)
                 self._model.deposit_step(pose, self._arc.wire_feed_speed * MM_PER_M, dt)
@@ -123,6 +131,7 @@ class SimWelderNode(Node):
     def _on_set_arc(self, request: SetArc.Request, response: SetArc.Response):
         if not request.arc_on:
             self._arc = SetArc.Request()
+            self._publish_deposits()      # the pass's whole bead, before the next scan
             response.success, response.message = True, 'arc off'
             return response
         if self._pose is None:

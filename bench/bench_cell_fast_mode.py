@@ -1,0 +1,229 @@
+"""Fast mode of the whole simulated cell: sim time over wall time while it welds and scans (JSON).
+
+    .venv/bin/python bench/bench_cell_fast_mode.py [--robot-rt-priority 50] [--weld-mm 300]
+
+``config/graphs/sim.yaml`` as the main job brings it up (each node its own
+process, the sensors in lockstep with sim time on ``/sim/pace``), without the
+job's nodes (localiser, touch sensing, compensation, planner, sequencer) and
+without the job's real-time cap: sim_robot, rsi_bridge, sim_camera,
+sim_profiler, sim_welder and laser_profiler. On joint 1 of the paper's scene
+this process then runs what a job does between two re-scans:
+
+* weld: the planned root pass (the planner on the true groove, the paper's
+  procedure), arc on, weaving along ``--weld-mm`` of the seam: every RSI
+  cycle deposits metal in sim_welder, which takes every true pose;
+* scan: the measuring scan of the whole joint (sim_profiler renders 25
+  profiles per sim second, laser_profiler extracts each one).
+
+Per phase: sim time over wall time between the first and the last of
+sim_robot's 5 Hz ``/sim/rsi_status`` messages inside the phase (this process
+takes nothing faster, so it adds no load), the late RSI replies, and the CPU
+each node's process spent per second of sim time (from /proc, independent of
+the machine's load).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / 'test'))
+
+from bench_fast_mode import children, cpu_s  # noqa: E402
+from conftest import child_env, isolated_ros_env  # noqa: E402
+
+GRAPH = REPO / 'config' / 'graphs' / 'sim.yaml'
+SCENE = REPO / 'config' / 'scenes' / 'paper_three_joints.yaml'
+WPS = REPO / 'config' / 'wps' / 'paper_table_3_8.yaml'
+JOB_NODES = ('qr_localizer', 'touch_sensing', 'angle_compensation', 'multipass_planner',
+             'sequencer')
+
+
+def _wait(future, timeout_s: float):
+    end = time.monotonic() + timeout_s
+    while not future.done():
+        if time.monotonic() > end:
+            raise TimeoutError(f'no answer within {timeout_s:.0f} s')
+        time.sleep(0.01)
+    return future.result()
+
+
+class StatusWatch:
+    """sim_robot's ``/sim/rsi_status`` (5 Hz wall): (sim s, wall s, delay) samples."""
+
+    def __init__(self) -> None:
+        self.samples: list[tuple[float, float, int]] = []
+        self._lock = threading.Lock()
+
+    def on_status(self, msg) -> None:
+        status = json.loads(msg.data)
+        with self._lock:
+            self.samples.append((status['sim_time_s'], time.monotonic(), status['delay']))
+
+    def window(self, wall_start: float, wall_end: float) -> dict:
+        """Sim over wall time between the first and the last sample inside a wall window."""
+        with self._lock:
+            inside = [s for s in self.samples if wall_start <= s[1] <= wall_end]
+        if len(inside) < 2:
+            return {'real_time_factor': None, 'note': 'fewer than 2 status samples'}
+        (sim0, wall0, delay0), (sim1, wall1, delay1) = inside[0], inside[-1]
+        return {'sim_s': round(sim1 - sim0, 3), 'wall_s': round(wall1 - wall0, 3),
+                'real_time_factor': round((sim1 - sim0) / (wall1 - wall0), 2),
+                'late_replies': delay1 - delay0}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--robot-rt-priority', type=int, default=50,
+                        help="sim_robot's controller thread at SCHED_FIFO (0: normal)")
+    parser.add_argument('--weld-mm', type=float, default=300.0,
+                        help='length of the root pass welded, mm (the joint is 300)')
+    parser.add_argument('--cap', type=float, default=0.0,
+                        help="sim_robot's max_real_time_factor (0: none)")
+    args = parser.parse_args()
+    isolated_ros_env()
+
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import MultiThreadedExecutor
+    from rclpy.node import Node
+    from std_msgs.msg import String
+
+    from weld_bringup.job import above, pass_poses_in_base
+    from weld_bringup.supervisor import Supervisor
+    from weld_core.action_client import ThreadSafeActionClient
+    from weld_core.conversions import pose_to_msg, pose_to_stamped
+    from weld_core.frames import Pose
+    from weld_core.qos import LATCHED_QOS
+    from weld_interfaces.action import MoveLinear, ScanSeam
+    from weld_interfaces.srv import SetArc
+    from weld_scheduler.planner import plan_schedule
+    from weld_scheduler.wps import load_procedure
+    from weld_sim.scene import load_scene
+
+    scene = load_scene(SCENE)
+    joint = scene.joints[0]
+    seam = joint.seam_pose
+    root = plan_schedule(joint.groove, load_procedure(WPS)).passes[0]
+    start, end = pass_poses_in_base(seam, root.start_pose, root.end_pose)
+    # the sequencer's run-in: the arc starts 5 mm inside the seam, over the plates
+    run_in = 5.0 / joint.groove.length_mm
+    fraction = min(1.0 - run_in, run_in + args.weld_mm / joint.groove.length_mm)
+    start, end = (Pose(start.position_mm + f * (end.position_mm - start.position_mm),
+                       start.quaternion_xyzw) for f in (run_in, fraction))
+    overrides = {'sim_robot.max_real_time_factor': args.cap,
+                 'sim_robot.rt_priority': args.robot_rt_priority,
+                 'sim_robot.start_pose': [float(v) for v in above(start, seam, 30.0).to_kuka()]}
+
+    context = Context()
+    rclpy.init(context=context)
+    node = Node('bench_cell_fast_mode', context=context)
+    watch = StatusWatch()
+    node.create_subscription(String, '/sim/rsi_status', watch.on_status, LATCHED_QOS)
+    executor = MultiThreadedExecutor(num_threads=4, context=context)
+    executor.add_node(node)
+    threading.Thread(target=executor.spin, daemon=True).start()
+    move = ThreadSafeActionClient(node, MoveLinear, '/rsi/move_linear')
+    scan = ThreadSafeActionClient(node, ScanSeam, '/laser/scan_seam')
+    arc = node.create_client(SetArc, '/welder/set_arc')
+
+    def move_to(target: Pose, speed_mm_s: float, weave_mm: float = 0.0, weave_hz: float = 0.0):
+        goal = MoveLinear.Goal(target=pose_to_stamped(target, 'base', node.get_clock().now().to_msg()),
+                               speed=speed_mm_s * 1e-3, acceleration=0.5,
+                               weave_width=weave_mm * 1e-3,
+                               weave_frequency=weave_hz if weave_mm > 0 else 0.0,
+                               weave_pattern='sine' if weave_mm > 0 else '')
+        axis = seam.rotation[:, 0]
+        goal.weave_axis.x, goal.weave_axis.y, goal.weave_axis.z = (float(v) for v in axis)
+        result = _wait(_wait(move.send_goal_async(goal), 30).get_result_async(), 1800).result
+        if not result.success:
+            raise RuntimeError(f'move failed: {result.message}')
+
+    def set_arc(on: bool) -> str:
+        request = SetArc.Request(arc_on=on, wire_feed_speed=root.wire_feed_mm_s * 1e-3 if on else 0.0,
+                                 current=root.current_a if on else 0.0,
+                                 voltage=root.voltage_v if on else 0.0)
+        response = _wait(arc.call_async(request), 30)
+        if not response.success:
+            raise RuntimeError(f'arc: {response.message}')
+        return response.message
+
+    phases: dict[str, dict] = {}
+    wall_total = time.monotonic()
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            supervisor = Supervisor(GRAPH, overrides=overrides, skip=JOB_NODES,
+                                    log_dir=Path(tmp) / 'logs', output=None, env=child_env())
+            with supervisor:
+                supervisor.wait_until_ready(
+                    topics=['/clock', '/rsi/tcp_pose', '/scancontrol_pointcloud'],
+                    services=['/welder/set_arc', '/scancontrol/profile_transfer'],
+                    actions=['/rsi/move_linear', '/laser/scan_seam'], timeout_s=180)
+                assert move.wait_for_server(timeout_sec=30) and scan.wait_for_server(timeout_sec=30)
+                pids = dict(supervisor.pids)
+                for child in children(pids['rsi_bridge']):
+                    pids['rsi_bridge loop'] = child
+
+                def phase(name: str, run) -> None:
+                    cpu0 = {n: cpu_s(p) for n, p in pids.items()}
+                    wall0 = time.monotonic()
+                    note = run()
+                    wall1 = time.monotonic()
+                    cpu1 = {n: cpu_s(p) for n, p in pids.items()}
+                    row = watch.window(wall0, wall1)
+                    if row.get('sim_s'):
+                        # the phase's sim time, from the rate inside the status window
+                        sim_s = row['real_time_factor'] * (wall1 - wall0)
+                        row['cpu_s_per_sim_s'] = {n: round((cpu1[n] - cpu0[n]) / sim_s, 4)
+                                                  for n in pids}
+                    row['phase_wall_s'] = round(wall1 - wall0, 2)
+                    row['note'] = note
+                    phases[name] = row
+
+                move_to(start, 20.0)
+                arc_message = set_arc(True)
+                phase('weld', lambda: (move_to(end, root.travel_speed_mm_s, root.weave_width_mm,
+                                               root.weave_frequency_hz), arc_message)[1])
+                set_arc(False)
+                move_to(above(end, seam, 30.0), 20.0)
+                scan_frame = seam @ Pose(np.array([0.0, -20.0, 0.0]))
+
+                def measuring_scan() -> str:
+                    goal = ScanSeam.Goal(joint_sequence=joint.sequence,
+                                         seam_frame=pose_to_msg(scan_frame),
+                                         scan_length=(joint.groove.length_mm + 40.0) * 1e-3,
+                                         speed=5.0e-3, profile_spacing=0.0)
+                    result = _wait(_wait(scan.send_goal_async(goal), 60).get_result_async(),
+                                   1800).result
+                    return (f'{"ok" if result.success else "FAILED"}: {len(result.profiles)} '
+                            f'profiles, length {result.features.length * 1e3:.2f} mm '
+                            f'(true {joint.groove.length_mm:g}); {result.message}')
+
+                phase('scan', measuring_scan)
+    finally:
+        executor.shutdown()
+        rclpy.try_shutdown(context=context)
+    print(json.dumps({
+        'bench': 'cell_fast_mode', 'date': time.strftime('%Y-%m-%d %H:%M:%S'),
+        'machine': f'{platform.node()} {os.cpu_count()} cpu {platform.machine()}',
+        'load_average_1min': round(os.getloadavg()[0], 2),
+        'robot_rt_priority': args.robot_rt_priority, 'cap': args.cap,
+        'root_pass': {'travel_speed_mm_s': root.travel_speed_mm_s,
+                      'weave_mm': root.weave_width_mm, 'weave_hz': root.weave_frequency_hz,
+                      'welded_mm': round((fraction - run_in) * joint.groove.length_mm, 1)},
+        'phases': phases, 'wall_s': round(time.monotonic() - wall_total, 1)}, indent=2))
+
+
+if __name__ == '__main__':
+    main()
