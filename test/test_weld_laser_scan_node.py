@@ -173,6 +173,16 @@ def test_scan_seam_measures_the_papers_three_joints(graph):
     # the scan went forward and back, at the scan speed
     speeds = [m[2] for m in cell.moves]
     assert speeds.count(pytest.approx(50.0)) == 2 * len(SCENE.joints)
+    # a re-scan (single pass) measures against the groove of the measuring scan and
+    # never replaces it, whatever it sees: here joint 3 (9.87 mm) re-scanned as joint 1
+    reference = laser._grooves[1]
+    assert reference.thickness_mm == pytest.approx(SCENE.joint(1).groove.thickness_mm, abs=0.2)
+    frame = SCENE.joint(3).seam_pose @ Pose(np.array([0.0, -20.0, 0.0]))
+    rescan, _ = _scan(client_node, ScanSeam.Goal(joint_sequence=1, seam_frame=pose_to_msg(frame),
+                                                 scan_length=0.340, speed=0.05,
+                                                 profile_spacing=0.001, single_pass=True))
+    assert rescan is not None and rescan.success and len(rescan.profiles) > 150
+    assert laser._grooves[1] is reference
 
 
 def test_bad_goal_is_rejected_and_robot_failure_is_reported(graph):

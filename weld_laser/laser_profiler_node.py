@@ -395,7 +395,10 @@ class LaserProfilerNode(Node):
                                    self.get_parameter('step_mm').value,
                                    feature_spacing_mm=spacing_mm,
                                    anchor_y_mm=goal.anchor / MM)
-        groove = measured_groove(evaluation)
+        # only a measuring scan sets the reference: a re-scan sees the fill, and a
+        # few profiles of an uneven layer read as an empty groove whose "backing" is
+        # the fill surface; kept, that groove made the next re-scan measure no fill
+        groove = None if goal.single_pass else measured_groove(evaluation)
         if groove is not None:
             with self._lock:
                 self._grooves[goal.joint_sequence] = groove
