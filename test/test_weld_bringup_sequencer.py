@@ -111,6 +111,11 @@ class FakeCell(Node):
     def move(self, goal_handle):
         self.moves.append((time.monotonic(), goal_handle.request))
         result = MoveLinear.Result()
+        if 'move_hangs' in self.faults:
+            while not goal_handle.is_cancel_requested and time.monotonic() < self.moves[0][0] + 30:
+                time.sleep(0.05)
+            goal_handle.canceled()
+            return result
         if 'link_lost' in self.faults and self.arc_calls and self.arc_calls[-1]:
             self.connected = False
             self.fault_time = time.monotonic()
@@ -267,6 +272,19 @@ def test_rsi_link_lost_mid_pass_takes_the_arc_off_and_ends_the_job(ros_context):
     # no further move after the link was lost (no retract without a link)
     assert all(t <= cell.fault_time + 0.05 for t, _ in cell.moves)
     assert result.joints_completed == 0
+
+
+def test_on_sim_time_a_move_fails_when_the_clock_stands_still(ros_context):
+    # on sim time a step's timeout counts sim seconds (a loaded machine slows the
+    # lockstepped cell); a clock that stops is caught by the wall-time stall guard
+    parameters = [Parameter('use_sim_time', value=True),
+                  Parameter('clock_stall_timeout_s', value=5.0),
+                  Parameter('continue_on_joint_fault', value=False)]
+    result, cell, statuses = run_job(ros_context, {'move_hangs'}, parameters=parameters)
+    assert not result.success
+    assert 'move_linear stalled: the clock stood still for 5 s' in result.message
+    assert statuses[-1].state == 'FAULT'
+    assert not cell.arc_calls or cell.arc_calls[-1] is False
 
 
 def test_refused_replan_welds_on_with_the_current_plan(ros_context):

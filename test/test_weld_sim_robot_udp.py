@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import re
 import socket
+import time
 
 import numpy as np
 import pytest
@@ -149,22 +150,40 @@ def test_stops_after_timeout_late_cycles_in_a_row():
     try:
         _, d = pc.receive()
         pc.answer(sen(d.ipoc))
-        received = 0
+        later_ipocs = set()
         pc.socket.settimeout(1.0)
         with pytest.raises(TimeoutError):
             while True:
-                pc.receive()
-                received += 1
+                later_ipocs.add(pc.receive()[1].ipoc)
         assert not pc.robot.active
         assert pc.robot.stop_reason.startswith('KSS29002')
         assert pc.robot.late_in_row == 10 and pc.robot.delay == 10
-        # Exactly Timeout unanswered datagrams, then silence (one fewer if our first
-        # answer itself came too late on a loaded machine).
-        assert received == 10 - (1 - pc.loop.replies)
+        # Exactly Timeout unanswered cycles after the answered first one, then silence
+        # (a first answer that came late on a loaded machine is taken on a resend)
+        later_ipocs.discard(d.ipoc)
+        assert len(later_ipocs) == 10 and pc.loop.replies == 1
         pc.loop.restart()
         pc.socket.settimeout(2.0)
         _, d = pc.receive()
         assert int(d.values['Delay.D']) == 0 and pc.robot.active
+    finally:
+        pc.close()
+
+
+def test_fast_mode_waits_for_the_first_reply_before_counting_late():
+    # the bridge of a loaded machine may come up seconds after the robot: in fast
+    # mode no cycle runs (no Delay, no stop) until the PC side first answers
+    pc = Pc('relative', timeout_cycles=3)
+    try:
+        _, first = pc.receive()
+        time.sleep(1.5)                     # 5 reply windows of 0.3 s unanswered
+        assert pc.robot.active and pc.robot.delay == 0
+        pc.answer(sen(first.ipoc, x=0.1))
+        _, d = pc.receive()
+        while d.ipoc == first.ipoc:         # the first datagram, resent until answered
+            _, d = pc.receive()
+        assert d.ipoc == first.ipoc + 4 and int(d.values['Delay.D']) == 0
+        assert np.allclose(frame(d)[:3], [350.1, 200.0, 150.0], atol=1e-6)
     finally:
         pc.close()
 

@@ -80,6 +80,11 @@ class Sequencer(Node):
                                'Wall time the localiser may wait for a fresh image, s.'),
         'service_timeout_s': (20.0, 1.0, 600.0,
                               'Wall time a service or action server may take to answer, s.'),
+        'clock_stall_timeout_s': (120.0, 5.0, 3600.0,
+                                  'Wall time the node clock may stand still while a move or '
+                                  'scan runs before the step fails, s (on sim time a loaded '
+                                  'machine slows the clock: step timeouts count node-clock '
+                                  'time).'),
     }
 
     def __init__(self, **kwargs) -> None:
@@ -596,13 +601,36 @@ class Sequencer(Node):
         if self._abort.is_set():
             raise JobAborted(self._abort_reason or 'stopped')
 
-    def _wait_future(self, future, timeout_s: float):
+    def _wait_future(self, future, timeout_s: float, node_clock: bool = False):
+        """The future's result, or None after ``timeout_s`` or on shutdown.
+
+        Args:
+            future: Completed by another executor thread.
+            timeout_s: Wall seconds, or with ``node_clock`` seconds of the node's
+                clock (sim time in fast mode, which the lockstep slows on a loaded
+                machine); the clock standing still for ``clock_stall_timeout_s``
+                of wall time also ends the wait.
+            node_clock: Count ``timeout_s`` on the node clock (robot motion).
+        """
         event = threading.Event()
         future.add_done_callback(lambda _f: event.set())
         deadline = time.monotonic() + timeout_s
+        clock = self.get_clock()
+        stall_s = self.get_parameter('clock_stall_timeout_s').value
+        start_ns = last_ns = clock.now().nanoseconds
+        last_change = time.monotonic()
         while not event.wait(0.05):
             # on shutdown (Ctrl-C, the supervisor gone) stop waiting, so the node can exit
-            if time.monotonic() > deadline or not self.context.ok():
+            if not self.context.ok():
+                return None
+            if not node_clock:
+                if time.monotonic() > deadline:
+                    return None
+                continue
+            now_ns = clock.now().nanoseconds
+            if now_ns != last_ns:
+                last_ns, last_change = now_ns, time.monotonic()
+            if (now_ns - start_ns) * 1e-9 > timeout_s or time.monotonic() - last_change > stall_s:
                 return None
         return future.result()
 
@@ -637,13 +665,17 @@ class Sequencer(Node):
         try:
             if self._abort.is_set():
                 handle.cancel_goal_async()
-            wrapped = self._wait_future(handle.get_result_async(), timeout_s)
+            clock_s = self.get_clock().now().nanoseconds * 1e-9
+            wrapped = self._wait_future(handle.get_result_async(), timeout_s, node_clock=True)
         finally:
             self._active_goal = None
         if wrapped is None:
+            elapsed_s = self.get_clock().now().nanoseconds * 1e-9 - clock_s
             self._wait_future(handle.cancel_goal_async(), 5.0)
-            raise JobError(state, f'{what} did not finish within {timeout_s:.0f} s',
-                           joint_fatal=True)
+            why = (f'did not finish within {timeout_s:.0f} s' if elapsed_s > timeout_s else
+                   f'stalled: the clock stood still for '
+                   f'{self.get_parameter("clock_stall_timeout_s").value:.0f} s')
+            raise JobError(state, f'{what} {why}', joint_fatal=True)
         self._check_abort()
         if wrapped.status == GoalStatus.STATUS_CANCELED:
             raise JobAborted(f'{what} was cancelled')

@@ -25,7 +25,8 @@ which under RSI_MOVECORR stays at the start pose. AIPos/ASPos come from
 
 :class:`RsiRobotLoop` runs it over UDP on its own thread: real time (a datagram
 every cycle of wall clock, answered or not) or fast mode (the next datagram as
-soon as the reply is in, with a resend timeout that counts a lost reply late).
+soon as the reply is in, with a resend timeout that counts a lost reply late;
+until the first reply the first datagram is resent and nothing counts late).
 
 Units: mm, deg, s; base frame.
 """
@@ -489,6 +490,7 @@ class RsiRobotLoop:
         self.pace = pace
         self.replies = 0
         self.late_cycles = 0
+        self._sensor_seen = False   # fast mode: no cycle runs before the first reply
         self.wrong_ipoc = 0
         self.malformed = 0
         self.events: list[str] = []
@@ -605,6 +607,14 @@ class RsiRobotLoop:
                 self._call_on_cycle()
                 if self.fast_mode:
                     accepted = self._collect(time.monotonic() + self.fast_reply_timeout_s, True)
+                    if not accepted and not self._sensor_seen:
+                        # RSI is switched on once the PC side answers (as an operator
+                        # starts the program after the PC): under load the bridge may
+                        # start seconds after the robot, which must not count that late
+                        continue        # the same datagram again, no cycle, no Delay
+                    if accepted and not self._sensor_seen:
+                        self._sensor_seen = True
+                        self.events.append('fast mode: the sensor answered, RSI runs')
                 else:
                     next_send += robot.cycle_s
                     if next_send < time.monotonic() - robot.cycle_s:
