@@ -672,9 +672,13 @@ class Sequencer(Node):
         if wrapped is None:
             elapsed_s = self.get_clock().now().nanoseconds * 1e-9 - clock_s
             self._wait_future(handle.cancel_goal_async(), 5.0)
-            why = (f'did not finish within {timeout_s:.0f} s' if elapsed_s > timeout_s else
-                   f'stalled: the clock stood still for '
-                   f'{self.get_parameter("clock_stall_timeout_s").value:.0f} s')
+            if not self.context.ok():
+                why = 'was interrupted: the node is shutting down'
+            elif elapsed_s > timeout_s:
+                why = f'did not finish within {timeout_s:.0f} s'
+            else:
+                why = (f'stalled: the clock stood still for '
+                       f'{self.get_parameter("clock_stall_timeout_s").value:.0f} s')
             raise JobError(state, f'{what} {why}', joint_fatal=True)
         self._check_abort()
         if wrapped.status == GoalStatus.STATUS_CANCELED:
