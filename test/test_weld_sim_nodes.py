@@ -182,3 +182,116 @@ def test_sim_nodes_publish_over_dds_on_sim_time(ros_context):
         spinner.join(timeout=10.0)
         for n in (profiler, camera, welder, robot, probe):
             n.destroy_node()
+
+
+def test_triggered_camera_and_switched_profiler_take_true_poses_only_while_they_need_them(
+        ros_context):
+    """The pose stream costs a callback per pose: a triggered camera takes one per
+    frame, the profiler takes them while its transfer is on."""
+    from std_srvs.srv import SetBool, Trigger
+
+    scene = load_scene(SCENE)
+    joint = scene.joint(1)
+    start = joint.qr_pose() @ Pose.from_kuka(0.0, 0.0, 0.0, 90.0, 80.0, 0.0)
+    common = [Parameter('use_sim_time', value=True), Parameter('scene_file', value=str(SCENE)),
+              Parameter('seed', value=3)]
+    profiler = SimProfilerNode(context=ros_context, parameter_overrides=common + [
+        Parameter('transfer_on_start', value=False)])
+    camera = SimCameraNode(context=ros_context, parameter_overrides=common + [
+        Parameter('trigger_mode', value=True), Parameter('trigger_pose_timeout_s', value=1.0)])
+    robot = FakeRobot(ros_context, start)
+    probe = Node('probe', context=ros_context)
+    images = []
+    probe.create_subscription(Image, '/camera/image_raw', images.append, IMAGE_QOS)
+    trigger = probe.create_client(Trigger, '/camera/trigger')
+    transfer = probe.create_client(SetBool, '/scancontrol/profile_transfer')
+    executor = MultiThreadedExecutor(num_threads=4, context=ros_context)
+    for n in (profiler, camera, robot, probe):
+        executor.add_node(n)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    stop = threading.Event()
+
+    def run_clock():
+        while not stop.is_set():
+            robot.step()
+            time.sleep(0.01)
+
+    def call(client, request):
+        assert client.wait_for_service(timeout_sec=10.0)
+        future = client.call_async(request)
+        assert wait_for(future.done, 30.0)
+        return future.result()
+
+    def pose_readers():
+        return robot.count_subscribers('/sim/tcp_pose_true')
+
+    clock_thread = threading.Thread(target=run_clock, daemon=True)
+    try:
+        time.sleep(1.0)          # discovery: a reader would be matched by now
+        assert pose_readers() == 0
+        # no pose stream (the controller stopped): the trigger says so, no frame
+        response = call(trigger, Trigger.Request())
+        assert not response.success and 'no true TCP pose within 1 s' in response.message
+        clock_thread.start()
+        response = call(trigger, Trigger.Request())
+        assert response.success, response.message
+        assert wait_for(lambda: images, 20.0)
+        with robot.lock:
+            assert (images[-1].header.stamp.sec, images[-1].header.stamp.nanosec) in robot.sent
+        assert call(transfer, SetBool.Request(data=True)).success
+        assert wait_for(lambda: pose_readers() == 1, 10.0)
+        assert call(transfer, SetBool.Request(data=False)).success
+        assert wait_for(lambda: pose_readers() == 0, 10.0)
+    finally:
+        stop.set()
+        if clock_thread.is_alive():
+            clock_thread.join(timeout=10.0)
+        time.sleep(0.2)
+        executor.shutdown()
+        spinner.join(timeout=10.0)
+        for n in (profiler, camera, robot, probe):
+            n.destroy_node()
+
+
+def test_welder_touch_input_switches_with_the_pose_not_the_state_timer(ros_context):
+    """The touch input is published as the pose that switches it is processed, even
+    while the node clock stands still (its state timer follows /clock steps)."""
+    from weld_sim.welder_model import WelderModel
+
+    scene = load_scene(SCENE)
+    joint = scene.joint(1)
+    def torch_at(z_mm):           # the paper's torch pose, z_mm above the marker origin
+        return joint.qr_pose() @ Pose.from_kuka(0.0, 0.0, z_mm, 90.0, 80.0, 0.0)
+
+    model = WelderModel(scene)
+    above = torch_at(30.0)
+    down = next(torch_at(z) for z in np.arange(30.0, -5.0, -0.25) if model.touching(torch_at(z)))
+    welder = SimWelderNode(context=ros_context, parameter_overrides=[
+        Parameter('use_sim_time', value=True), Parameter('scene_file', value=str(SCENE)),
+        Parameter('seed', value=3)])
+    robot = FakeRobot(ros_context, above)
+    probe = Node('probe', context=ros_context)
+    states = []
+    probe.create_subscription(WelderState, '/welder/state', states.append, STATE_QOS)
+    executor = MultiThreadedExecutor(num_threads=4, context=ros_context)
+    for n in (welder, robot, probe):
+        executor.add_node(n)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    try:
+        for _ in range(20):          # sim time runs: the timer publishes the state
+            robot.step()
+            time.sleep(0.05)
+        assert wait_for(lambda: states and not states[-1].touching, 20.0)
+        # the clock stands still from here: only true poses come
+        stamp = seconds_to_stamp(robot.t + 0.004)
+        robot.pose_pub.publish(pose_to_stamped(down, 'base', stamp))
+        assert wait_for(lambda: states and states[-1].touching, 20.0)
+        assert (states[-1].header.stamp.sec, states[-1].header.stamp.nanosec) == \
+            (stamp.sec, stamp.nanosec)
+    finally:
+        executor.shutdown()
+        spinner.join(timeout=10.0)
+        for n in (welder, robot, probe):
+            n.destroy_node()

@@ -2,7 +2,8 @@
 
 Subscribes:
     ``/scancontrol_pointcloud`` (sensor_msgs/PointCloud2, SENSOR_QOS): profiles.
-    ``/rsi/tcp_pose`` (geometry_msgs/PoseStamped, base, STATE_QOS): TCP poses.
+    ``/rsi/tcp_pose`` (geometry_msgs/PoseStamped, base, STATE_QOS): TCP poses; with
+        ``transfer_service`` set, only during scans (the profiles come only then).
 Publishes:
     ``/laser/profile_features`` (weld_interfaces/GrooveProfile, SENSOR_QOS): every profile.
     ``/laser/seam_path`` (nav_msgs/Path, base, LATCHED_QOS): the last scan's seam.
@@ -97,13 +98,14 @@ class LaserProfilerNode(Node):
         self._path_pub = self.create_publisher(Path, '/laser/seam_path', LATCHED_QOS)
         self.create_subscription(PointCloud2, '/scancontrol_pointcloud', self._on_cloud,
                                  SENSOR_QOS, callback_group=self._group)
-        self.create_subscription(PoseStamped, '/rsi/tcp_pose', self._on_tcp_pose, STATE_QOS,
-                                 callback_group=self._group)
+        self._pose_subscription = None
         self._move = ThreadSafeActionClient(self, MoveLinear, '/rsi/move_linear',
                                             callback_group=self._group)
         transfer = self.get_parameter('transfer_service').value
         self._transfer = (self.create_client(SetBool, transfer, callback_group=self._group)
                           if transfer else None)
+        if self._transfer is None:
+            self._take_poses(True)     # the profiler streams all the time
         self._server = ActionServer(self, ScanSeam, '/laser/scan_seam', self._execute,
                                     goal_callback=self._on_goal,
                                     cancel_callback=lambda _: CancelResponse.ACCEPT,
@@ -284,11 +286,18 @@ class LaserProfilerNode(Node):
         goal: ScanSeam.Goal = goal_handle.request
         result = ScanSeam.Result()
         try:
-            self._switch_transfer(True)
+            subscribed = self._take_poses(True)
             try:
-                scan = self._run_scan(goal_handle, goal)
+                if subscribed:
+                    # the bridge streams poses all the time: the legs start from one
+                    self._wait_for_first_pose()
+                self._switch_transfer(True)
+                try:
+                    scan = self._run_scan(goal_handle, goal)
+                finally:
+                    self._switch_transfer(False)
             finally:
-                self._switch_transfer(False)
+                self._take_poses(self._transfer is None)
         except _Cancelled:
             goal_handle.canceled()
             result.message = 'scan cancelled'
@@ -316,6 +325,42 @@ class LaserProfilerNode(Node):
         goal_handle.succeed()
         self.get_logger().info(f'scan_seam: {result.message}')
         return result
+
+    def _take_poses(self, on: bool) -> bool:
+        """Subscribe to the TCP poses, or stop (clearing the buffer).
+
+        Where this node switches the profile transfer, profiles come only during
+        its scans, and so are the poses taken: they come at 50 Hz of sim time,
+        1 000 callbacks a wall second in 20x fast mode.
+
+        Returns:
+            Whether a subscription was created now.
+        """
+        if on and self._pose_subscription is None:
+            with self._lock:
+                self._poses.clear()     # no interpolation across the time without poses
+            self._pose_subscription = self.create_subscription(
+                PoseStamped, '/rsi/tcp_pose', self._on_tcp_pose, STATE_QOS,
+                callback_group=self._group)
+            return True
+        if not on and self._pose_subscription is not None:
+            self.destroy_subscription(self._pose_subscription)
+            self._pose_subscription = None
+        return False
+
+    def _wait_for_first_pose(self, timeout_s: float = 2.0) -> None:
+        """Wait (wall time, at most ``timeout_s``) for the first TCP pose of a new subscription.
+
+        Without one the scan goes on: its approach move brings poses from a
+        bridge that streams only while it moves.
+        """
+        deadline = time.monotonic() + timeout_s
+        waiter = threading.Event()
+        while time.monotonic() < deadline:
+            with self._lock:
+                if len(self._poses):
+                    return
+            waiter.wait(0.01)
 
     def _switch_transfer(self, on: bool) -> None:
         """Start or stop the profiler's profile transfer, where a service for it is set.

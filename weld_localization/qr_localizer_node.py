@@ -2,7 +2,7 @@
 
 Subscribes ``/camera/image_raw`` and ``/camera/camera_info`` (IMAGE_QOS) and
 ``/rsi/tcp_pose`` (PoseStamped, base; buffered so the pose at an image's stamp is
-interpolated). Serves ``/localization/localize`` (weld_interfaces/srv/Localize):
+interpolated; with ``camera_trigger_service`` set, only during a request). Serves ``/localization/localize`` (weld_interfaces/srv/Localize):
 it waits up to the request's timeout for an image that arrives after the call,
 else uses the latest image (the TCP pose is looked up at that image's stamp, so
 an older image is still consistent), and returns every joint ordered by
@@ -109,8 +109,9 @@ class QrLocalizerNode(Node):
         self.create_subscription(CameraInfo, '/camera/camera_info', self._on_camera_info,
                                  IMAGE_QOS, callback_group=sensors,
                                  qos_overriding_options=overridable)
-        self.create_subscription(PoseStamped, '/rsi/tcp_pose', self._on_pose, STATE_QOS,
-                                 callback_group=sensors)
+        self._sensors = sensors
+        self._pose_subscription = None
+        self._localizing = 0
         self._joints_pub = self.create_publisher(JointLocationArray, '/localization/joints',
                                                  LATCHED_QOS)
         self._debug_pub = self.create_publisher(Image, '/localization/debug_image', IMAGE_QOS)
@@ -120,6 +121,8 @@ class QrLocalizerNode(Node):
                          if trigger else None)
         self.create_service(Localize, '/localization/localize', self._on_localize,
                             callback_group=self._service_group)
+        if self._trigger is None:
+            self._take_poses(True)      # frames come all the time: so must their poses
         x, y, z, a, b, c = self._hand_eye.to_kuka()
         self.get_logger().info(f'qr_localizer ready; gHe X {x:.1f} Y {y:.1f} Z {z:.1f} mm '
                                f'A {a:.2f} B {b:.2f} C {c:.2f} deg')
@@ -195,8 +198,51 @@ class QrLocalizerNode(Node):
 
     # --- service ------------------------------------------------------------------
 
+    def _take_poses(self, on: bool) -> bool:
+        """Subscribe to the TCP poses, or stop (clearing the buffer).
+
+        With a camera trigger, frames come only during a localisation, and so
+        are the poses taken: they come at 50 Hz of sim time, 1 000 callbacks a
+        wall second in 20x fast mode.
+
+        Returns:
+            Whether a subscription was created now.
+        """
+        if on and self._pose_subscription is None:
+            with self._lock:
+                self._poses.clear()     # no interpolation across the time without poses
+            self._pose_subscription = self.create_subscription(
+                PoseStamped, '/rsi/tcp_pose', self._on_pose, STATE_QOS,
+                callback_group=self._sensors)
+            return True
+        if not on and self._pose_subscription is not None:
+            self.destroy_subscription(self._pose_subscription)
+            self._pose_subscription = None
+        return False
+
     def _on_localize(self, request: Localize.Request,
                      response: Localize.Response) -> Localize.Response:
+        if self._trigger is None:
+            return self._localize_request(request, response)
+        with self._lock:
+            self._localizing += 1       # concurrent requests share the subscription
+        self._take_poses(True)
+        try:
+            # the frame of the trigger below is stamped after this pose: the buffer covers it
+            with self._lock:
+                deadline = time.monotonic() + 2.0
+                while not len(self._poses) and time.monotonic() < deadline:
+                    self._lock.wait(0.01)
+            return self._localize_request(request, response)
+        finally:
+            with self._lock:
+                self._localizing -= 1
+                last = self._localizing == 0
+            if last:
+                self._take_poses(False)
+
+    def _localize_request(self, request: Localize.Request,
+                          response: Localize.Response) -> Localize.Response:
         timeout = request.timeout if request.timeout > 0 else \
             self.get_parameter('default_timeout_s').value
         with self._lock:

@@ -161,8 +161,12 @@ class TouchSensingNode(Node):
             raise TouchSensingError(f'{what} timed out after {timeout_s:g} s')
         return future.result()
 
-    def _move_to(self, target: Pose) -> Pose:
-        """One linear move through the bridge; returns the final TCP pose (mm)."""
+    def _move_to(self, target: Pose) -> tuple[Pose, int]:
+        """One linear move through the bridge.
+
+        Returns:
+            The final TCP pose (base, mm) and the bridge's stamp of it (ns; 0 if unstamped).
+        """
         if not self._move.wait_for_server(timeout_sec=5.0):
             raise TouchSensingError('the RSI bridge action /rsi/move_linear is not available')
         goal = MoveLinear.Goal(target=pose_to_stamped(target, 'base',
@@ -179,10 +183,12 @@ class TouchSensingNode(Node):
         self._goal_handle = None
         if not result.success:
             raise TouchSensingError(f'move failed: {result.message}')
+        stamp = result.final_pose.header.stamp
+        end_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
         try:
-            return msg_to_pose(result.final_pose.pose)
+            return msg_to_pose(result.final_pose.pose), end_ns
         except ConversionError:
-            return target
+            return target, end_ns
 
     def _execute(self, goal_handle) -> TouchSense.Result:
         result = TouchSense.Result()
@@ -225,11 +231,14 @@ class TouchSensingNode(Node):
             target = Pose(start.position_mm + joint_rotation @ np.array([move.x_mm, 0.0,
                                                                          move.z_mm]),
                           start.quaternion_xyzw)
-            reached = self._move_to(target)
+            reached, end_ns = self._move_to(target)
             settle_ns = int(self.get_parameter('touch_settle_s').value * 1e9)
             with self._state_lock:
                 count = self._state_count
-            touching = self._touch_after(count, self.get_clock().now().nanoseconds + settle_ns)
+            # from the move's end as the bridge stamped it: on sim time the node clock
+            # lags the controller by up to one /clock step (100 ms in the sim graph)
+            not_before_ns = max(end_ns, self.get_clock().now().nanoseconds) + settle_ns
+            touching = self._touch_after(count, not_before_ns)
             offset = joint_rotation.T @ (reached.position_mm - start.position_mm)
             search.report(touching, float(offset[0]), float(offset[2]))
             feedback.touches = len(search.touches_mm)

@@ -17,12 +17,16 @@ flowing meanwhile.
 With ``trigger_mode`` the camera is software-triggered, as industrial cameras
 in a cell usually are: no frame runs on a timer, and each call of
 ``/camera/trigger`` (std_srvs/Trigger) renders and publishes one frame at the
-current pose. The fast-mode demo uses it so that 5 MP frames are rendered (and
-recorded) only when the localiser asks for one.
+pose the next true-pose message gives. The fast-mode demo uses it so that 5 MP
+frames are rendered (and recorded) only when the localiser asks for one. A
+triggered camera takes true poses only while a trigger waits for one: the
+stream runs at 50 Hz of sim time, i.e. 1 000 callbacks a wall second at 20x
+fast mode, for a frame every minute or so.
 """
 
 from __future__ import annotations
 
+import threading
 from pathlib import Path
 
 from geometry_msgs.msg import PoseStamped
@@ -58,6 +62,8 @@ class SimCameraNode(Node):
             Param('noise_sigma', 2.0, 'Sensor noise, grey levels', 0.0, 50.0, read_only=True),
             Param('trigger_mode', False, 'Software trigger: a frame per /camera/trigger call '
                   'instead of rate_hz', read_only=True),
+            Param('trigger_pose_timeout_s', 2.0, 'Trigger mode: longest wait for the true '
+                  'pose of a frame, wall-clock s', 0.1, 60.0),
             Param('camera_info_file', str(config_dir() / 'cell' / 'camera_info.yaml'),
                   'Calibration published as CameraInfo (the NOMINAL intrinsics)',
                   read_only=True),
@@ -82,9 +88,13 @@ class SimCameraNode(Node):
                                                 qos_overriding_options=overridable)
         self._info_pub = self.create_publisher(CameraInfo, '/camera/camera_info', IMAGE_QOS,
                                                qos_overriding_options=overridable)
-        self.create_subscription(PoseStamped, '/sim/tcp_pose_true', self._on_pose, LATEST_QOS)
         self._group = MutuallyExclusiveCallbackGroup()
+        self._pose_group = MutuallyExclusiveCallbackGroup()
+        self._pose_timeout_s = values['trigger_pose_timeout_s']
         self._timer = None
+        if not values['trigger_mode']:
+            self.create_subscription(PoseStamped, '/sim/tcp_pose_true', self._on_pose,
+                                     LATEST_QOS, callback_group=self._pose_group)
         if values['trigger_mode']:
             self.create_service(Trigger, '/camera/trigger', self._on_trigger,
                                 callback_group=self._group)
@@ -104,6 +114,8 @@ class SimCameraNode(Node):
                 self.destroy_timer(self._timer)
                 self._timer = self.create_timer(1.0 / p.value, self._publish,
                                                 callback_group=self._group)
+            elif p.name == 'trigger_pose_timeout_s':
+                self._pose_timeout_s = p.value
 
     def _on_pose(self, msg: PoseStamped) -> None:
         pose = pose_from_msg(self, msg)
@@ -111,10 +123,29 @@ class SimCameraNode(Node):
             self._pose, self._stamp = pose, msg.header.stamp
 
     def _on_trigger(self, _request, response):
-        response.success = self._publish()
+        # a bounded wait on this service's own callback group, as the rendering after it
+        response.success = self._wait_for_pose() and self._publish()
         response.message = ('frame published' if response.success else
-                            'no TCP pose yet (/sim/tcp_pose_true): no frame')
+                            f'no true TCP pose within {self._pose_timeout_s:g} s '
+                            '(/sim/tcp_pose_true: is sim_robot cycling?): no frame')
         return response
+
+    def _wait_for_pose(self) -> bool:
+        """Take the next true pose (trigger mode); False when none comes in time."""
+        arrived = threading.Event()
+
+        def on_pose(msg: PoseStamped) -> None:
+            self._on_pose(msg)
+            if self._pose is not None:
+                arrived.set()
+
+        self._pose = None
+        subscription = self.create_subscription(PoseStamped, '/sim/tcp_pose_true', on_pose,
+                                                LATEST_QOS, callback_group=self._pose_group)
+        try:
+            return arrived.wait(self._pose_timeout_s)
+        finally:
+            self.destroy_subscription(subscription)
 
     def _publish(self) -> bool:
         if self._pose is None:

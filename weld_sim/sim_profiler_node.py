@@ -1,7 +1,7 @@
 """sim_profiler: a scanCONTROL 2910-100 on the torch, publishing profiles as the driver does.
 
 Subscribes ``/sim/tcp_pose_true`` (PoseStamped, base, m; the true TCP from
-sim_robot) and ``/sim/deposits`` (the welder's deposit state); publishes
+sim_robot; only while the profile transfer is on) and ``/sim/deposits`` (the welder's deposit state); publishes
 ``/scancontrol_pointcloud`` (PointCloud2, frame ``scancontrol``, the public
 driver's layout) every ``1 / rate_hz`` of the true poses' time (sim time in
 fast mode), as a sensor triggered by its own clock: each profile is rendered
@@ -90,10 +90,10 @@ class SimProfilerNode(Node):
         self._deposits = None
         self._pub = self.create_publisher(PointCloud2, '/scancontrol_pointcloud', SENSOR_QOS)
         self._pace = PacePublisher(self, values['pace_lead_s'])
-        self.create_subscription(PoseStamped, '/sim/tcp_pose_true', self._on_pose,
-                                 LOCKSTEP_QOS)
+        self._pose_subscription = None
         self.create_subscription(String, '/sim/deposits', self._on_deposits, LATCHED_QOS)
-        self._transfer = bool(values['transfer_on_start'])
+        self._transfer = False
+        self._switch_transfer(bool(values['transfer_on_start']))
         self.create_service(SetBool, '/scancontrol/profile_transfer', self._on_transfer)
         if values['pace_answers_topic']:
             # the profiles' consumer (laser_profiler) answers each profile it measured:
@@ -103,6 +103,27 @@ class SimProfilerNode(Node):
         self.add_post_set_parameters_callback(self._on_params)
         self.get_logger().info(f'scene {self.scene.name!r} ({len(self.scene.joints)} joints), '
                                f'{values["rate_hz"]:g} Hz, frame {self._frame!r}')
+
+    def _switch_transfer(self, on: bool) -> None:
+        """Start or stop the profile transfer, and with it the true-pose stream.
+
+        The poses come at 50 Hz of sim time (1 000 callbacks a wall second at
+        20x fast mode) and are only needed for profiles; the first after the
+        subscription starts the transfer's profiles.
+        """
+        self._transfer = on
+        self._next_profile_s = math.nan
+        self._last_rendered_s = -math.inf
+        self._answered_s = None
+        if on and self._pose_subscription is None:
+            self._pose_subscription = self.create_subscription(
+                PoseStamped, '/sim/tcp_pose_true', self._on_pose, LOCKSTEP_QOS)
+        elif not on:
+            self._pace.release()     # sim time no longer waits for the rendering
+            if self._pose_subscription is not None:
+                self.destroy_subscription(self._pose_subscription)
+                self._pose_subscription = None
+            self._poses.clear()
 
     def _on_params(self, params) -> None:
         for p in params:
@@ -162,12 +183,7 @@ class SimProfilerNode(Node):
             self.get_logger().error(f'ignoring /sim/deposits: {exc}')
 
     def _on_transfer(self, request, response):
-        self._transfer = bool(request.data)
-        self._next_profile_s = math.nan
-        self._last_rendered_s = -math.inf
-        self._answered_s = None
-        if not self._transfer:
-            self._pace.release()     # sim time no longer waits for the rendering
+        self._switch_transfer(bool(request.data))
         response.success = True
         response.message = 'profile transfer ' + ('started' if self._transfer else 'stopped')
         return response

@@ -2,8 +2,9 @@
 
 Subscribes ``/sim/tcp_pose_true`` (PoseStamped, base, m). Publishes
 ``/welder/state`` (WelderState: touching, arc, wire feed m/s, current A,
-voltage V) at ``state_rate_hz`` of the node clock, stamped with the last true
-pose processed (the sim time its touch input holds at); ``/sim/deposits`` (the
+voltage V) at ``state_rate_hz`` of the node clock and at once when the touch
+input switches, stamped with the last true pose processed (the sim time its
+touch input holds at); ``/sim/deposits`` (the
 deposit grids, latched, when they change: at most ``deposit_rate_hz`` per
 wall-clock second while welding, and once at arc off), which the profiler
 renders; and ``/sim/ground_truth`` (JSON, latched: scene truth and
@@ -115,12 +116,18 @@ class SimWelderNode(Node):
         t = stamp_to_seconds(msg.header.stamp)
         self._pose = pose
         self._pose_stamp = msg.header.stamp
-        self._touching = self._model.touching(pose)
+        touching = self._model.touching(pose)
+        if touching != self._touching:
+            # at once, as the wire-touch input switches: the timer's state follows
+            # sim time only in /clock steps (every 100 ms in the sim graph)
+            self._touching = touching
+            self._publish_state()
         if self._arc.arc_on:
             distance, _ = self._model.tip_distance_to_work_mm(pose)
             if distance > self._break_mm:
                 self.get_logger().warning(f'arc broke: wire tip {distance:.1f} mm from the work')
                 self._arc = SetArc.Request()
+                self._publish_state()
                 self._publish_deposits()
             elif self._last_t is not None and t > self._last_t:
                 dt = min(t - self._last_t, _MAX_STEP_S)
@@ -131,6 +138,7 @@ class SimWelderNode(Node):
     def _on_set_arc(self, request: SetArc.Request, response: SetArc.Response):
         if not request.arc_on:
             self._arc = SetArc.Request()
+            self._publish_state()
             self._publish_deposits()      # the pass's whole bead, before the next scan
             response.success, response.message = True, 'arc off'
             return response
@@ -146,6 +154,7 @@ class SimWelderNode(Node):
             return response
         self._model.reset_path()
         self._arc = request
+        self._publish_state()
         response.success = True
         response.message = (f'arc on over joint {sequence}: {request.wire_feed_speed * 1000:.1f}'
                             f' mm/s, {request.current:.0f} A, {request.voltage:.1f} V')

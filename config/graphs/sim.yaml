@@ -29,19 +29,21 @@ nodes:
       # scan's start (transfer switch-on, action hand-offs) cost the measuring scan ~9 mm
       # of the seam start and the e2e job its fill (seen at load 15-20); at 3x it passes.
       max_real_time_factor: 3.0
-      clock_every_n_cycles: 5     # /clock every 20 ms of sim time
-      pose_every_n_cycles: 5      # /sim/tcp_pose_true every 20 ms
+      clock_every_n_cycles: 25    # /clock every 100 ms of sim time: each is a callback in every node
+      pose_every_n_cycles: 10     # /sim/tcp_pose_true every 40 ms: the welder takes each (deposit, touch)
       joints_every_n_cycles: 5    # AIPos (IK) every 20 ms: nothing here reads it, RIst is exact
     required: true
   - name: sim_camera
     executable: sim_camera
     parameters:
       trigger_mode: true          # 5 MP frames only when the localiser asks
+      use_sim_time: false         # triggered, frames stamped from the true pose: no /clock to take
     restart: true
   - name: sim_profiler
     executable: sim_profiler
     parameters:
       rate_hz: 25.0               # 5 profiles per mm at the paper's 5 mm/s scan
+      use_sim_time: false         # profiles on the true poses' clock: no /clock to take
       transfer_on_start: false    # laser_profiler switches the transfer on for each scan
     restart: true
   - name: sim_welder
