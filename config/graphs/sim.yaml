@@ -48,6 +48,9 @@ nodes:
     restart: true
   - name: sim_welder
     executable: sim_welder
+    parameters:
+      state_rate_hz: 10.0         # a sim-time timer ticks with /clock (10 Hz); the touch input
+                                  # is published as it switches
     required: true
 
   # --- the welding nodes
