@@ -165,6 +165,8 @@ def test_sim_nodes_publish_over_dds_on_sim_time(ros_context):
             robot.step(Pose(start.position_mm + along * 0.05 * k, start.quaternion_xyzw))
             time.sleep(0.005)
         assert wait_for(lambda: got['state'] and got['state'][-1].arc_on, 20.0)
+        # the wire tip runs on the surface, but the touch input is dead under the arc
+        assert not got['state'][-1].touching
         # sim time goes on (the torch standing at the end): the welder publishes its
         # deposits on a sim-time timer, after it has worked through every pose
         stop.clear()

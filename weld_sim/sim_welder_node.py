@@ -1,8 +1,8 @@
 """sim_welder: the welding power source, its wire-touch input and bead deposition.
 
 Subscribes ``/sim/tcp_pose_true`` (PoseStamped, base, m). Publishes
-``/welder/state`` (WelderState: touching, arc, wire feed m/s, current A,
-voltage V) at ``state_rate_hz`` of the node clock and at once when the touch
+``/welder/state`` (WelderState: touching (live with the arc off only, as a
+power source's touch sensing), arc, wire feed m/s, current A, voltage V) at ``state_rate_hz`` of the node clock and at once when the touch
 input switches, stamped with the last true pose processed (the sim time its
 touch input holds at); ``/sim/deposits`` (the
 deposit grids, latched, when they change: at most ``deposit_rate_hz`` per
@@ -116,7 +116,9 @@ class SimWelderNode(Node):
         t = stamp_to_seconds(msg.header.stamp)
         self._pose = pose
         self._pose_stamp = msg.header.stamp
-        touching = self._model.touching(pose)
+        # the touch input is live with the arc off only (its sensing voltage is on the
+        # wire then), as on a real power source; it saves the check on every welding pose
+        touching = not self._arc.arc_on and self._model.touching(pose)
         if touching != self._touching:
             # at once, as the wire-touch input switches: the timer's state follows
             # sim time only in /clock steps (every 100 ms in the sim graph)

@@ -62,6 +62,9 @@ nodes:
       use_sim_time: false         # a /clock subscription would starve the RSI thread
       stamp_from_ipoc: true       # sim time from the robot's IPOC instead
       pose_publish_every_n: 5     # /rsi/tcp_pose every 20 ms
+      # the simulated controller holds its cycle (lockstep) while a sensor catches up:
+      # 100 ms (a real link's loss) warned and re-synchronised at every such hold
+      watchdog_ms: 1000
     required: true
   - name: qr_localizer
     executable: qr_localizer
