@@ -38,6 +38,10 @@ What is here, for every test file:
     A copy of ``os.environ`` (already isolated) for ``subprocess`` children,
     with ``PYTHONUNBUFFERED=1`` and the repository root on ``PYTHONPATH``.
 
+``wait_for(predicate, timeout_s=60.0) -> bool``
+    Polls ``predicate`` every 20 ms until it is true (True) or the wall-clock
+    timeout passed (False): ``assert wait_for(lambda: got, 10.0)``.
+
 Markers: ``slow`` for tests that take more than a few seconds (they stay in
 the test command; deselect them locally with ``-m "not slow"``).
 """
@@ -48,6 +52,7 @@ import fcntl
 import os
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import pytest
@@ -133,6 +138,16 @@ def child_env(**extra) -> dict:
         p for p in (str(REPO_ROOT), env.get('PYTHONPATH', '')) if p)
     env.update({k: str(v) for k, v in extra.items()})
     return env
+
+
+def wait_for(predicate, timeout_s: float = 60.0) -> bool:
+    """Poll ``predicate`` until it is true (True) or ``timeout_s`` of wall time passed (False)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.02)
+    return False
 
 
 def pytest_configure(config):

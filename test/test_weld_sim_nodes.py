@@ -22,6 +22,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from std_msgs.msg import Header, String
 
+from conftest import wait_for
 from weld_core.conversions import pointcloud2_to_profile, pose_to_stamped, seconds_to_stamp
 from weld_core.frames import Pose
 from weld_core.qos import COMMAND_QOS, IMAGE_QOS, LATCHED_QOS, SENSOR_QOS, STATE_QOS
@@ -37,15 +38,6 @@ REPO = Path(__file__).resolve().parents[1]
 SCENE = REPO / 'config' / 'scenes' / 'paper_three_joints.yaml'
 
 pytestmark = pytest.mark.slow
-
-
-def wait_for(predicate, timeout_s=60.0):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return False
 
 
 class FakeRobot(Node):
@@ -69,6 +61,45 @@ class FakeRobot(Node):
             self.clock_pub.publish(Clock(clock=stamp))
             self.pose_pub.publish(pose_to_stamped(self.pose, 'base', stamp))
             self.sent.add((stamp.sec, stamp.nanosec))
+
+
+class Spinning:
+    """Nodes on a 4-thread executor, and a thread stepping the fake robot every 10 ms."""
+
+    def __init__(self, context, nodes, robot: FakeRobot):
+        self.nodes = nodes
+        self.robot = robot
+        self.executor = MultiThreadedExecutor(num_threads=4, context=context)
+        for n in nodes:
+            self.executor.add_node(n)
+        self.spinner = threading.Thread(target=self.executor.spin, daemon=True)
+        self.spinner.start()
+        self._stop = threading.Event()
+        self._clock = None
+
+    def start_clock(self):
+        self._stop.clear()
+        self._clock = threading.Thread(target=self._run_clock, daemon=True)
+        self._clock.start()
+
+    def stop_clock(self):
+        self._stop.set()
+        if self._clock is not None:
+            self._clock.join(timeout=10.0)
+            self._clock = None
+
+    def _run_clock(self):
+        while not self._stop.is_set():
+            self.robot.step()
+            time.sleep(0.01)
+
+    def close(self):
+        self.stop_clock()
+        time.sleep(0.2)          # let callbacks already taken by the executor finish
+        self.executor.shutdown()
+        self.spinner.join(timeout=10.0)
+        for n in self.nodes:
+            n.destroy_node()
 
 
 def test_sim_nodes_publish_over_dds_on_sim_time(ros_context):
@@ -98,20 +129,8 @@ def test_sim_nodes_publish_over_dds_on_sim_time(ros_context):
     probe.create_subscription(String, '/sim/ground_truth', lambda m: got['truth'].append(m),
                               LATCHED_QOS)
     arc = probe.create_client(SetArc, '/welder/set_arc')
-    executor = MultiThreadedExecutor(num_threads=4, context=ros_context)
-    for n in (profiler, camera, welder, robot, probe):
-        executor.add_node(n)
-    spinner = threading.Thread(target=executor.spin, daemon=True)
-    spinner.start()
-    stop = threading.Event()
-
-    def run_clock():
-        while not stop.is_set():
-            robot.step()
-            time.sleep(0.01)
-
-    clock_thread = threading.Thread(target=run_clock, daemon=True)
-    clock_thread.start()
+    spinning = Spinning(ros_context, (profiler, camera, welder, robot, probe), robot)
+    spinning.start_clock()
     try:
         assert wait_for(lambda: got['cloud'] and got['image'] and got['info'] and got['state']
                         and got['truth']), {k: len(v) for k, v in got.items()}
@@ -158,8 +177,7 @@ def test_sim_nodes_publish_over_dds_on_sim_time(ros_context):
         assert wait_for(good.done, 20.0)
         assert good.result().success, good.result().message
         # weld 10 mm along the seam (+Y of {W}) at 5 mm/s of sim time
-        stop.set()
-        clock_thread.join()
+        spinning.stop_clock()
         along = joint.qr_pose().rotation[:, 1]
         for k in range(200):
             robot.step(Pose(start.position_mm + along * 0.05 * k, start.quaternion_xyzw))
@@ -169,21 +187,13 @@ def test_sim_nodes_publish_over_dds_on_sim_time(ros_context):
         assert not got['state'][-1].touching
         # sim time goes on (the torch standing at the end): the welder publishes its
         # deposits on a sim-time timer, after it has worked through every pose
-        stop.clear()
-        clock_thread = threading.Thread(target=run_clock, daemon=True)
-        clock_thread.start()
+        spinning.start_clock()
         assert wait_for(lambda: json.loads(got['truth'][-1].data)['fill'][0]
                         ['deposited_length_mm'] >= 8.0, 30.0)
         fill = json.loads(got['truth'][-1].data)['fill'][0]
         assert fill['deposited_area_mm2_max'] > 10.0
     finally:
-        stop.set()
-        clock_thread.join(timeout=10.0)
-        time.sleep(0.2)          # let callbacks already taken by the executor finish
-        executor.shutdown()
-        spinner.join(timeout=10.0)
-        for n in (profiler, camera, welder, robot, probe):
-            n.destroy_node()
+        spinning.close()
 
 
 def test_triggered_camera_and_switched_profiler_take_true_poses_only_while_they_need_them(
@@ -207,17 +217,7 @@ def test_triggered_camera_and_switched_profiler_take_true_poses_only_while_they_
     probe.create_subscription(Image, '/camera/image_raw', images.append, IMAGE_QOS)
     trigger = probe.create_client(Trigger, '/camera/trigger')
     transfer = probe.create_client(SetBool, '/scancontrol/profile_transfer')
-    executor = MultiThreadedExecutor(num_threads=4, context=ros_context)
-    for n in (profiler, camera, robot, probe):
-        executor.add_node(n)
-    spinner = threading.Thread(target=executor.spin, daemon=True)
-    spinner.start()
-    stop = threading.Event()
-
-    def run_clock():
-        while not stop.is_set():
-            robot.step()
-            time.sleep(0.01)
+    spinning = Spinning(ros_context, (profiler, camera, robot, probe), robot)
 
     def call(client, request):
         assert client.wait_for_service(timeout_sec=10.0)
@@ -228,14 +228,13 @@ def test_triggered_camera_and_switched_profiler_take_true_poses_only_while_they_
     def pose_readers():
         return robot.count_subscribers('/sim/tcp_pose_true')
 
-    clock_thread = threading.Thread(target=run_clock, daemon=True)
     try:
         time.sleep(1.0)          # discovery: a reader would be matched by now
         assert pose_readers() == 0
         # no pose stream (the controller stopped): the trigger says so, no frame
         response = call(trigger, Trigger.Request())
         assert not response.success and 'no true TCP pose within 1 s' in response.message
-        clock_thread.start()
+        spinning.start_clock()
         response = call(trigger, Trigger.Request())
         assert response.success, response.message
         assert wait_for(lambda: images, 20.0)
@@ -246,14 +245,7 @@ def test_triggered_camera_and_switched_profiler_take_true_poses_only_while_they_
         assert call(transfer, SetBool.Request(data=False)).success
         assert wait_for(lambda: pose_readers() == 0, 10.0)
     finally:
-        stop.set()
-        if clock_thread.is_alive():
-            clock_thread.join(timeout=10.0)
-        time.sleep(0.2)
-        executor.shutdown()
-        spinner.join(timeout=10.0)
-        for n in (profiler, camera, robot, probe):
-            n.destroy_node()
+        spinning.close()
 
 
 def test_welder_touch_input_switches_with_the_pose_not_the_state_timer(ros_context):
@@ -276,11 +268,7 @@ def test_welder_touch_input_switches_with_the_pose_not_the_state_timer(ros_conte
     probe = Node('probe', context=ros_context)
     states = []
     probe.create_subscription(WelderState, '/welder/state', states.append, STATE_QOS)
-    executor = MultiThreadedExecutor(num_threads=4, context=ros_context)
-    for n in (welder, robot, probe):
-        executor.add_node(n)
-    spinner = threading.Thread(target=executor.spin, daemon=True)
-    spinner.start()
+    spinning = Spinning(ros_context, (welder, robot, probe), robot)
     try:
         for _ in range(20):          # sim time runs: the timer publishes the state
             robot.step()
@@ -293,7 +281,4 @@ def test_welder_touch_input_switches_with_the_pose_not_the_state_timer(ros_conte
         assert (states[-1].header.stamp.sec, states[-1].header.stamp.nanosec) == \
             (stamp.sec, stamp.nanosec)
     finally:
-        executor.shutdown()
-        spinner.join(timeout=10.0)
-        for n in (welder, robot, probe):
-            n.destroy_node()
+        spinning.close()

@@ -48,6 +48,7 @@ from weld_core.action_client import ThreadSafeActionClient
 from weld_core.node_runner import run_node
 from weld_core.parameters import Param, declare
 from weld_core.qos import LATCHED_QOS, SENSOR_QOS, STATE_QOS
+from weld_core.switched_subscription import SwitchedSubscription
 from weld_core.yaml_io import read_yaml_mapping
 from weld_interfaces.action import MoveLinear, ScanSeam
 from weld_interfaces.msg import GrooveProfile
@@ -98,14 +99,20 @@ class LaserProfilerNode(Node):
         self._path_pub = self.create_publisher(Path, '/laser/seam_path', LATCHED_QOS)
         self.create_subscription(PointCloud2, '/scancontrol_pointcloud', self._on_cloud,
                                  SENSOR_QOS, callback_group=self._group)
-        self._pose_subscription = None
+        # where this node switches the profile transfer, profiles come only during its
+        # scans, and so are the poses taken (50 Hz of sim time, 1 000 callbacks a wall
+        # second at 20x fast mode)
+        self._pose_stream = SwitchedSubscription(self, PoseStamped, '/rsi/tcp_pose',
+                                                 self._on_tcp_pose, STATE_QOS,
+                                                 callback_group=self._group,
+                                                 on_start=self._clear_poses)
         self._move = ThreadSafeActionClient(self, MoveLinear, '/rsi/move_linear',
                                             callback_group=self._group)
         transfer = self.get_parameter('transfer_service').value
         self._transfer = (self.create_client(SetBool, transfer, callback_group=self._group)
                           if transfer else None)
         if self._transfer is None:
-            self._take_poses(True)     # the profiler streams all the time
+            self._pose_stream.switch(True)     # the profiler streams all the time
         self._server = ActionServer(self, ScanSeam, '/laser/scan_seam', self._execute,
                                     goal_callback=self._on_goal,
                                     cancel_callback=lambda _: CancelResponse.ACCEPT,
@@ -286,7 +293,7 @@ class LaserProfilerNode(Node):
         goal: ScanSeam.Goal = goal_handle.request
         result = ScanSeam.Result()
         try:
-            subscribed = self._take_poses(True)
+            subscribed = self._pose_stream.switch(True)
             try:
                 if subscribed:
                     # the bridge streams poses all the time: the legs start from one
@@ -297,7 +304,7 @@ class LaserProfilerNode(Node):
                 finally:
                     self._switch_transfer(False)
             finally:
-                self._take_poses(self._transfer is None)
+                self._pose_stream.switch(self._transfer is None)
         except _Cancelled:
             goal_handle.canceled()
             result.message = 'scan cancelled'
@@ -326,27 +333,9 @@ class LaserProfilerNode(Node):
         self.get_logger().info(f'scan_seam: {result.message}')
         return result
 
-    def _take_poses(self, on: bool) -> bool:
-        """Subscribe to the TCP poses, or stop (clearing the buffer).
-
-        Where this node switches the profile transfer, profiles come only during
-        its scans, and so are the poses taken: they come at 50 Hz of sim time,
-        1 000 callbacks a wall second in 20x fast mode.
-
-        Returns:
-            Whether a subscription was created now.
-        """
-        if on and self._pose_subscription is None:
-            with self._lock:
-                self._poses.clear()     # no interpolation across the time without poses
-            self._pose_subscription = self.create_subscription(
-                PoseStamped, '/rsi/tcp_pose', self._on_tcp_pose, STATE_QOS,
-                callback_group=self._group)
-            return True
-        if not on and self._pose_subscription is not None:
-            self.destroy_subscription(self._pose_subscription)
-            self._pose_subscription = None
-        return False
+    def _clear_poses(self) -> None:
+        with self._lock:
+            self._poses.clear()     # no interpolation across the time without poses
 
     def _wait_for_first_pose(self, timeout_s: float = 2.0) -> None:
         """Wait (wall time, at most ``timeout_s``) for the first TCP pose of a new subscription.

@@ -38,6 +38,7 @@ from weld_core.frames import Pose
 from weld_core.node_runner import run_node
 from weld_core.parameters import Param, declare
 from weld_core.qos import IMAGE_QOS, LATCHED_QOS, STATE_QOS
+from weld_core.switched_subscription import SwitchedSubscription
 from weld_localization.conversions import joints_to_array
 from weld_localization.errors import NoMarkerError
 from weld_localization.fiducials import detect_markers, to_gray
@@ -109,8 +110,12 @@ class QrLocalizerNode(Node):
         self.create_subscription(CameraInfo, '/camera/camera_info', self._on_camera_info,
                                  IMAGE_QOS, callback_group=sensors,
                                  qos_overriding_options=overridable)
-        self._sensors = sensors
-        self._pose_subscription = None
+        # with a camera trigger, frames come only during a localisation, and so are the
+        # poses taken (50 Hz of sim time, 1 000 callbacks a wall second at 20x fast mode)
+        self._pose_stream = SwitchedSubscription(self, PoseStamped, '/rsi/tcp_pose',
+                                                 self._on_pose, STATE_QOS,
+                                                 callback_group=sensors,
+                                                 on_start=self._clear_poses)
         self._localizing = 0
         self._joints_pub = self.create_publisher(JointLocationArray, '/localization/joints',
                                                  LATCHED_QOS)
@@ -122,7 +127,7 @@ class QrLocalizerNode(Node):
         self.create_service(Localize, '/localization/localize', self._on_localize,
                             callback_group=self._service_group)
         if self._trigger is None:
-            self._take_poses(True)      # frames come all the time: so must their poses
+            self._pose_stream.switch(True)      # frames come all the time: so must their poses
         x, y, z, a, b, c = self._hand_eye.to_kuka()
         self.get_logger().info(f'qr_localizer ready; gHe X {x:.1f} Y {y:.1f} Z {z:.1f} mm '
                                f'A {a:.2f} B {b:.2f} C {c:.2f} deg')
@@ -198,27 +203,9 @@ class QrLocalizerNode(Node):
 
     # --- service ------------------------------------------------------------------
 
-    def _take_poses(self, on: bool) -> bool:
-        """Subscribe to the TCP poses, or stop (clearing the buffer).
-
-        With a camera trigger, frames come only during a localisation, and so
-        are the poses taken: they come at 50 Hz of sim time, 1 000 callbacks a
-        wall second in 20x fast mode.
-
-        Returns:
-            Whether a subscription was created now.
-        """
-        if on and self._pose_subscription is None:
-            with self._lock:
-                self._poses.clear()     # no interpolation across the time without poses
-            self._pose_subscription = self.create_subscription(
-                PoseStamped, '/rsi/tcp_pose', self._on_pose, STATE_QOS,
-                callback_group=self._sensors)
-            return True
-        if not on and self._pose_subscription is not None:
-            self.destroy_subscription(self._pose_subscription)
-            self._pose_subscription = None
-        return False
+    def _clear_poses(self) -> None:
+        with self._lock:
+            self._poses.clear()     # no interpolation across the time without poses
 
     def _on_localize(self, request: Localize.Request,
                      response: Localize.Response) -> Localize.Response:
@@ -226,7 +213,7 @@ class QrLocalizerNode(Node):
             return self._localize_request(request, response)
         with self._lock:
             self._localizing += 1       # concurrent requests share the subscription
-        self._take_poses(True)
+        self._pose_stream.switch(True)
         try:
             # the frame of the trigger below is stamped after this pose: the buffer covers it
             with self._lock:
@@ -239,7 +226,7 @@ class QrLocalizerNode(Node):
                 self._localizing -= 1
                 last = self._localizing == 0
             if last:
-                self._take_poses(False)
+                self._pose_stream.switch(False)
 
     def _localize_request(self, request: Localize.Request,
                           response: Localize.Response) -> Localize.Response:

@@ -40,6 +40,7 @@ from weld_core.errors import WeldError
 from weld_core.node_runner import run_node
 from weld_core.pose_buffer import PoseBuffer
 from weld_core.qos import LATCHED_QOS, LOCKSTEP_QOS, SENSOR_QOS
+from weld_core.switched_subscription import SwitchedSubscription
 from weld_interfaces.msg import GrooveProfile
 from weld_sim.conversions import msg_to_deposits
 from weld_sim.node_common import PacePublisher, node_rng, pose_from_msg, start_sim_node
@@ -90,7 +91,9 @@ class SimProfilerNode(Node):
         self._deposits = None
         self._pub = self.create_publisher(PointCloud2, '/scancontrol_pointcloud', SENSOR_QOS)
         self._pace = PacePublisher(self, values['pace_lead_s'])
-        self._pose_subscription = None
+        self._pose_stream = SwitchedSubscription(self, PoseStamped, '/sim/tcp_pose_true',
+                                                 self._on_pose, LOCKSTEP_QOS,
+                                                 on_start=self._poses.clear)
         self.create_subscription(String, '/sim/deposits', self._on_deposits, LATCHED_QOS)
         self._transfer = False
         self._switch_transfer(bool(values['transfer_on_start']))
@@ -115,15 +118,9 @@ class SimProfilerNode(Node):
         self._next_profile_s = math.nan
         self._last_rendered_s = -math.inf
         self._answered_s = None
-        if on and self._pose_subscription is None:
-            self._pose_subscription = self.create_subscription(
-                PoseStamped, '/sim/tcp_pose_true', self._on_pose, LOCKSTEP_QOS)
-        elif not on:
+        self._pose_stream.switch(on)
+        if not on:
             self._pace.release()     # sim time no longer waits for the rendering
-            if self._pose_subscription is not None:
-                self.destroy_subscription(self._pose_subscription)
-                self._pose_subscription = None
-            self._poses.clear()
 
     def _on_params(self, params) -> None:
         for p in params:
