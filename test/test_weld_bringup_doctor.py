@@ -183,8 +183,10 @@ def test_expected_rates_follow_the_node_parameters():
     graph = load_graph(REPO / 'config' / 'graphs' / 'sim.yaml')
     params = dr.described_parameters(graph)
     expected = {e.topic: e for e in dr.expected_topics(graph, params)}
-    assert expected['/rsi/tcp_pose'].rate_hz == pytest.approx(50.0)      # 4 ms x 5
-    assert expected['/clock'].rate_hz == pytest.approx(50.0)
+    assert expected['/rsi/tcp_pose'].rate_hz == pytest.approx(25.0)      # 4 ms x 10
+    assert expected['/clock'].rate_hz == pytest.approx(10.0)             # 4 ms x 25
+    assert expected['/sim/tcp_pose_true'].rate_hz == pytest.approx(25.0)  # 4 ms x 10
+    assert expected['/welder/state'].rate_hz == pytest.approx(10.0)
     assert expected['/scancontrol_pointcloud'].kind == dr.ON_DEMAND       # transfer off
     assert expected['/camera/image_raw'].kind == dr.ON_DEMAND             # triggered
     assert expected['/sim/ground_truth'].kind == dr.LATCHED

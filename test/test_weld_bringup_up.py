@@ -107,7 +107,7 @@ def test_shipped_graphs_are_valid_and_start_real_nodes():
     sim = load_graph(REPO_ROOT / 'config' / 'graphs' / 'sim.yaml', executables=known)
     robot = sim.node('sim_robot')
     assert sim.node_parameters('sim_robot')['use_sim_time'] is False
-    assert sim.node_parameters('sim_camera')['use_sim_time'] is True
+    assert sim.node_parameters('sim_welder')['use_sim_time'] is True      # the graph's value
     assert robot.parameters['fast_mode'] is True and robot.required
     assert Path(sim.parameters['scene_file']).is_file()
 

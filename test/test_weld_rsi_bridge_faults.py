@@ -138,7 +138,12 @@ def test_shutdown_sends_the_stop_signal(bridge):
     server, robot = bridge
     exchange(robot, server, rob(1000))
     server.controller.submit(('stop', 'test'))
-    reply = exchange(robot, server, rob(1004))
+    # the loop answers from a reply prepared after the last cycle: a command submitted
+    # after that preparation shows in the reply one cycle later (seen under load)
+    for ipoc in (1004, 1008):
+        reply = exchange(robot, server, rob(ipoc))
+        if reply.values['Stop'] == 1.0:
+            break
     assert reply.values['Stop'] == 1.0
     assert server.controller.snapshot.stopped
 

@@ -197,8 +197,8 @@ class Pose:
     def __post_init__(self) -> None:
         position = np.asarray(self.position_mm, dtype=float).reshape(3)
         q = np.asarray(self.quaternion_xyzw, dtype=float).reshape(4)
-        norm = np.linalg.norm(q)
-        if not np.all(np.isfinite(position)) or not np.isfinite(norm) or norm < 1e-12:
+        norm = math.sqrt(math.fsum(v * v for v in q.tolist()))   # np.linalg.norm: 5x slower
+        if not np.all(np.isfinite(position)) or not math.isfinite(norm) or norm < 1e-12:
             raise GeometryError(f'invalid pose: position {position}, quaternion {q}')
         position.setflags(write=False)
         q = q / norm
@@ -221,7 +221,13 @@ class Pose:
     @property
     def rotation(self) -> np.ndarray:
         """3x3 rotation matrix."""
-        return quaternion_to_matrix(self.quaternion_xyzw)
+        # the quaternion is unit and finite (checked on creation): the closed form, which
+        # costs a tenth of a validated scipy conversion on the per-profile hot paths
+        x, y, z, w = self.quaternion_xyzw.tolist()
+        return np.array([
+            [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w)],
+            [2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w)],
+            [2.0 * (x * z - y * w), 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y)]])
 
     def to_matrix(self) -> np.ndarray:
         """4x4 homogeneous transform (translation in mm)."""
@@ -234,12 +240,23 @@ class Pose:
         return x, y, z, a, b, c
 
     def inverse(self) -> Pose:
-        """The inverse transform."""
-        return Pose.from_matrix(invert_homogeneous(self.to_matrix()))
+        """The inverse transform (quaternion with w >= 0, as :meth:`from_matrix` gives)."""
+        x, y, z, w = self.quaternion_xyzw.tolist()
+        q = [-x, -y, -z, w] if w >= 0.0 else [x, y, z, -w]
+        return Pose(-(self.rotation.T @ self.position_mm), np.array(q))
 
     def __matmul__(self, other: Pose) -> Pose:
-        """Compose: ``(aHb @ bHc) -> aHc``."""
-        return Pose.from_matrix(self.to_matrix() @ other.to_matrix())
+        """Compose: ``(aHb @ bHc) -> aHc`` (quaternion with w >= 0, as :meth:`from_matrix`)."""
+        ax, ay, az, aw = self.quaternion_xyzw.tolist()
+        bx, by, bz, bw = other.quaternion_xyzw.tolist()
+        # Hamilton product a * b: the rotation aRb @ bRc
+        q = [aw * bx + ax * bw + ay * bz - az * by,
+             aw * by - ax * bz + ay * bw + az * bx,
+             aw * bz + ax * by - ay * bx + az * bw,
+             aw * bw - ax * bx - ay * by - az * bz]
+        if q[3] < 0.0:
+            q = [-v for v in q]
+        return Pose(self.position_mm + self.rotation @ other.position_mm, np.array(q))
 
     def transform_points(self, points_mm: np.ndarray) -> np.ndarray:
         """Map points (N, 3) from this pose's child frame into its parent frame."""

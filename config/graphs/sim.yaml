@@ -61,7 +61,7 @@ nodes:
       correction_mode: relative
       use_sim_time: false         # a /clock subscription would starve the RSI thread
       stamp_from_ipoc: true       # sim time from the robot's IPOC instead
-      pose_publish_every_n: 5     # /rsi/tcp_pose every 20 ms
+      pose_publish_every_n: 10    # /rsi/tcp_pose every 40 ms
       # the simulated controller holds its cycle (lockstep) while a sensor catches up:
       # 100 ms (a real link's loss) warned and re-synchronised at every such hold
       watchdog_ms: 1000
