@@ -44,7 +44,7 @@ class DemoOptions:
         ready_timeout_s: Wall time allowed for the graph to come up, s.
         job_timeout_s: Wall time allowed for the whole job, s (a safety net: every
             step has its own timeout; three hours, as the paper's three joints
-            take about 75 min on the loaded 2-core VM, bench/RESULTS.md).
+            take about 26 min on the 2-core VM, bench/RESULTS.md).
         overrides: Extra parameter overrides (``node.param`` or ``param``).
         echo_nodes: Print the nodes' output too (else it goes to logs/ only).
     """
