@@ -1,8 +1,8 @@
 """sim_profiler: a scanCONTROL 2910-100 on the torch, publishing profiles as the driver does.
 
 Subscribes ``/sim/tcp_pose_true`` (PoseStamped, base, m; the true TCP from
-sim_robot; only while the profile transfer is on) and ``/sim/deposits`` (the welder's deposit state); publishes
-``/scancontrol_pointcloud`` (PointCloud2, frame ``scancontrol``, the public
+sim_robot; only while the profile transfer is on) and ``/sim/deposits`` (the
+welder's deposit state); publishes ``/scancontrol_pointcloud`` (PointCloud2, frame ``scancontrol``, the public
 driver's layout) every ``1 / rate_hz`` of the true poses' time (sim time in
 fast mode), as a sensor triggered by its own clock: each profile is rendered
 at the true pose interpolated to its instant, through the TRUE hand-laser
