@@ -2,8 +2,8 @@
 
 Subscribes ``/sim/tcp_pose_true`` (PoseStamped, base, m; the true TCP from
 sim_robot; only while the profile transfer is on) and ``/sim/deposits`` (the
-welder's deposit state); publishes ``/scancontrol_pointcloud`` (PointCloud2, frame ``scancontrol``, the public
-driver's layout) every ``1 / rate_hz`` of the true poses' time (sim time in
+welder's deposit state); publishes ``/scancontrol_pointcloud`` (PointCloud2,
+frame ``scancontrol``, the public driver's layout) every ``1 / rate_hz`` of the true poses' time (sim time in
 fast mode), as a sensor triggered by its own clock: each profile is rendered
 at the true pose interpolated to its instant, through the TRUE hand-laser
 transform, and stamped with that instant. Profiles follow the controller's
