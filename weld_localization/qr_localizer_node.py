@@ -2,8 +2,8 @@
 
 Subscribes ``/camera/image_raw`` and ``/camera/camera_info`` (IMAGE_QOS) and
 ``/rsi/tcp_pose`` (PoseStamped, base; buffered so the pose at an image's stamp is
-interpolated; with ``camera_trigger_service`` set, only during a request). Serves ``/localization/localize`` (weld_interfaces/srv/Localize):
-it waits up to the request's timeout for an image that arrives after the call,
+interpolated; with ``camera_trigger_service`` set, only during a request).
+Serves ``/localization/localize`` (weld_interfaces/srv/Localize): it waits up to the request's timeout for an image that arrives after the call,
 else uses the latest image (the TCP pose is looked up at that image's stamp, so
 an older image is still consistent), and returns every joint ordered by
 sequence number. Publishes ``/localization/joints`` (JointLocationArray,
