@@ -100,8 +100,8 @@ class LaserProfilerNode(Node):
         self.create_subscription(PointCloud2, '/scancontrol_pointcloud', self._on_cloud,
                                  SENSOR_QOS, callback_group=self._group)
         # where this node switches the profile transfer, profiles come only during its
-        # scans, and so are the poses taken (50 Hz of sim time, 1 000 callbacks a wall
-        # second at 20x fast mode)
+        # scans, and so are the poses taken (25-50 Hz of sim time: 500-1 000 callbacks
+        # a wall second at 20x)
         self._pose_stream = SwitchedSubscription(self, PoseStamped, '/rsi/tcp_pose',
                                                  self._on_tcp_pose, STATE_QOS,
                                                  callback_group=self._group,

@@ -1,13 +1,14 @@
 """Node ``qr_localizer``: joint poses in base from the eye-in-hand camera's fiducials.
 
 Subscribes ``/camera/image_raw`` and ``/camera/camera_info`` (IMAGE_QOS) and
-``/rsi/tcp_pose`` (PoseStamped, base; buffered so the pose at an image's stamp is
-interpolated; with ``camera_trigger_service`` set, only during a request).
-Serves ``/localization/localize`` (weld_interfaces/srv/Localize): it waits up to the request's timeout for an image that arrives after the call,
-else uses the latest image (the TCP pose is looked up at that image's stamp, so
-an older image is still consistent), and returns every joint ordered by
-sequence number. Publishes ``/localization/joints`` (JointLocationArray,
-LATCHED_QOS) and ``/localization/debug_image`` (the detections drawn).
+``/rsi/tcp_pose`` (PoseStamped, base; buffered so the pose at an image's stamp
+is interpolated; with ``camera_trigger_service`` set, only during a request).
+Serves ``/localization/localize`` (weld_interfaces/srv/Localize): it waits up
+to the request's timeout for an image that arrives after the call, else uses
+the latest image (the TCP pose is looked up at that image's stamp, so an older
+image is still consistent), and returns every joint ordered by sequence
+number. Publishes ``/localization/joints`` (JointLocationArray, LATCHED_QOS)
+and ``/localization/debug_image`` (the detections drawn).
 
 The service runs in a reentrant callback group on a MultiThreadedExecutor, so
 images and poses keep arriving while it waits or computes.
@@ -111,7 +112,7 @@ class QrLocalizerNode(Node):
                                  IMAGE_QOS, callback_group=sensors,
                                  qos_overriding_options=overridable)
         # with a camera trigger, frames come only during a localisation, and so are the
-        # poses taken (50 Hz of sim time, 1 000 callbacks a wall second at 20x fast mode)
+        # poses taken (25-50 Hz of sim time: 500-1 000 callbacks a wall second at 20x)
         self._pose_stream = SwitchedSubscription(self, PoseStamped, '/rsi/tcp_pose',
                                                  self._on_pose, STATE_QOS,
                                                  callback_group=sensors,

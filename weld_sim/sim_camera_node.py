@@ -20,8 +20,8 @@ in a cell usually are: no frame runs on a timer, and each call of
 pose the next true-pose message gives. The fast-mode demo uses it so that 5 MP
 frames are rendered (and recorded) only when the localiser asks for one. A
 triggered camera takes true poses only while a trigger waits for one: the
-stream runs at 50 Hz of sim time, i.e. 1 000 callbacks a wall second at 20x
-fast mode, for a frame every minute or so.
+stream runs at 25-50 Hz of sim time, i.e. 500-1 000 callbacks a wall second
+at 20x fast mode, for a frame every minute or so.
 """
 
 from __future__ import annotations

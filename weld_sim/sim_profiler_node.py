@@ -3,11 +3,11 @@
 Subscribes ``/sim/tcp_pose_true`` (PoseStamped, base, m; the true TCP from
 sim_robot; only while the profile transfer is on) and ``/sim/deposits`` (the
 welder's deposit state); publishes ``/scancontrol_pointcloud`` (PointCloud2,
-frame ``scancontrol``, the public driver's layout) every ``1 / rate_hz`` of the true poses' time (sim time in
-fast mode), as a sensor triggered by its own clock: each profile is rendered
-at the true pose interpolated to its instant, through the TRUE hand-laser
-transform, and stamped with that instant. Profiles follow the controller's
-cycles, so none is rendered while RSI is stopped.
+frame ``scancontrol``, the public driver's layout) every ``1 / rate_hz`` of
+the true poses' time (sim time in fast mode), as a sensor triggered by its own
+clock: each profile is rendered at the true pose interpolated to its instant,
+through the TRUE hand-laser transform, and stamped with that instant. Profiles
+follow the controller's cycles, so none is rendered while RSI is stopped.
 
 In fast mode it paces the simulation (:mod:`weld_sim.pacing`): while its
 transfer is on it publishes on ``/sim/pace`` the sim time it can follow up
@@ -110,9 +110,9 @@ class SimProfilerNode(Node):
     def _switch_transfer(self, on: bool) -> None:
         """Start or stop the profile transfer, and with it the true-pose stream.
 
-        The poses come at 50 Hz of sim time (1 000 callbacks a wall second at
-        20x fast mode) and are only needed for profiles; the first after the
-        subscription starts the transfer's profiles.
+        The poses come at 25-50 Hz of sim time (500-1 000 callbacks a wall
+        second at 20x fast mode) and are only needed for profiles; the first
+        after the subscription starts the transfer's profiles.
         """
         self._transfer = on
         self._next_profile_s = math.nan

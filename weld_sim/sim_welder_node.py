@@ -3,14 +3,14 @@
 Subscribes ``/sim/tcp_pose_true`` (PoseStamped, base, m). Publishes
 ``/welder/state`` (WelderState: touching (live with the arc off only, as a
 power source's touch sensing), arc, wire feed m/s, current A, voltage V) at
-``state_rate_hz`` of the node clock and at once when the touch input
-switches, stamped with the last true pose processed (the sim time its touch
-input holds at); ``/sim/deposits`` (the deposit grids, latched, when they
-change: at most ``deposit_rate_hz`` per wall-clock second while welding, and
-once at arc off), which the profiler renders; and ``/sim/ground_truth``
-(JSON, latched: scene truth and fill, for tests and benchmarks). Serves ``/welder/set_arc`` (SetArc): arc on
-only with the wire at the work and sane parameters, else success=false with
-the reason.
+``state_rate_hz`` of the node clock and at once when the touch input switches,
+stamped with the last true pose processed (the sim time its touch input holds
+at); ``/sim/deposits`` (the deposit grids, latched, when they change: at most
+``deposit_rate_hz`` per wall-clock second while welding, and once at arc off),
+which the profiler renders; and ``/sim/ground_truth`` (JSON, latched: scene
+truth and fill, for tests and benchmarks). Serves ``/welder/set_arc``
+(SetArc): arc on only with the wire at the work and sane parameters, else
+success=false with the reason.
 
 While the arc is on, each true-pose update deposits the metal melted since the
 previous one (time from the pose stamps, i.e. sim time), so the bead follows
