@@ -8,12 +8,13 @@ Each ``*_node.py`` ends with::
 which initialises rclpy, spins the node, and shuts down cleanly on Ctrl-C or an
 external shutdown, as ros2/demos does on the jazzy branch.
 
-Two guards for loaded machines: a multi-threaded node gets at least
+Three guards for loaded machines: a multi-threaded node gets at least
 ``MIN_THREADS`` threads (rclpy's default is the CPU count, 2 here, and a node
-whose action callback waits keeps one of them), and a message that rclpy
+whose action callback waits keeps one of them), a message that rclpy
 fails to take under load (``RuntimeError: Unable to convert call argument``,
 ros/joint_state_publisher#117: the take returns nothing) costs that message,
-not the process.
+not the process, and a shutdown that races the executor's wait set (an
+``RCLError`` on the invalid context) ends the node as cleanly as Ctrl-C.
 """
 
 from __future__ import annotations
@@ -52,6 +53,11 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
                 executor.spin()
                 break
             except RuntimeError as exc:
+                if not rclpy.ok():
+                    # SIGINT shut the context down while the executor built its wait set
+                    # (rclpy raises RCLError "the given context is not valid" then, not
+                    # ExternalShutdownException; seen in a CI run under load): a clean stop
+                    break
                 if _FAILED_TAKE not in str(exc):
                     raise
                 node.get_logger().warning(f'a message was lost in rclpy\'s take under load '
