@@ -196,8 +196,13 @@ def test_crash_report_has_stderr_and_required_node_stops_graph(tmp_path):
         """)
     supervisor = Supervisor(path, log_dir=tmp_path / 'logs', output=None, env=child_env())
     with supervisor:
-        with pytest.raises(SupervisorError, match='node broken died'):
+        try:
             supervisor.wait_until_ready(timeout_s=40)
+            # the broken node is in the ROS graph between its creation and its parameter
+            # check, so "ready" can be seen then (1 run in 4 here): its death follows
+            assert _wait(lambda: bool(supervisor.poll()) or supervisor.failed is not None, 20)
+        except SupervisorError as exc:
+            assert 'node broken died' in str(exc)
         event = supervisor.failed
         assert event.name == 'broken' and event.returncode != 0 and event.action == 'stop-graph'
         assert any('rate_hz' in line for line in event.stderr_tail), event.stderr_tail
