@@ -43,3 +43,51 @@ def test_subscribes_only_while_on_and_calls_on_start_for_each_new_subscription(r
         spinner.join(timeout=5.0)
         node.destroy_node()
         talker.destroy_node()
+
+
+def test_switching_from_another_thread_while_a_multi_threaded_executor_spins(ros_context):
+    """The job's nodes switch from their action threads while a MultiThreadedExecutor
+    builds wait sets; with rclpy's default QoS-event handler on the subscription this
+    raced into InvalidHandle and ended qr_localizer. 300 switches under a 2 kHz stream."""
+    from rclpy.executors import MultiThreadedExecutor
+
+    node = Node('switched_mt', context=ros_context)
+    talker = Node('talker_mt', context=ros_context)
+    publisher = talker.create_publisher(String, '/switched/fast', STATE_QOS)
+    got = []
+    stream = SwitchedSubscription(node, String, '/switched/fast', got.append, STATE_QOS)
+    executor = MultiThreadedExecutor(num_threads=4, context=ros_context)
+    executor.add_node(node)
+    failures = []
+
+    def spin():
+        try:
+            executor.spin()
+        except Exception as exc:     # noqa: BLE001 - the failure under test
+            failures.append(exc)
+
+    spinner = threading.Thread(target=spin, daemon=True)
+    spinner.start()
+    stop = threading.Event()
+
+    def publish():
+        while not stop.is_set():
+            publisher.publish(String(data='x'))
+            time.sleep(0.0005)
+
+    publishing = threading.Thread(target=publish, daemon=True)
+    publishing.start()
+    try:
+        for k in range(300):
+            stream.switch(k % 2 == 0)
+            time.sleep(0.002)
+        stream.switch(True)
+        assert wait_for(lambda: len(got) > 0, 10.0)
+        assert spinner.is_alive() and not failures, failures
+    finally:
+        stop.set()
+        publishing.join(timeout=5.0)
+        executor.shutdown()
+        spinner.join(timeout=5.0)
+        node.destroy_node()
+        talker.destroy_node()

@@ -12,12 +12,22 @@ from collections.abc import Callable
 from typing import Any
 
 from rclpy.callback_groups import CallbackGroup
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
+
+#: No QoS-event handlers: each is a waitable that a multi-threaded executor may be
+#: adding to its wait set when another thread destroys the subscription, and rclpy
+#: does not catch that race for waitables (InvalidHandle "destruction was requested"
+#: ended qr_localizer in a job); plain subscriptions it does catch.
+NO_EVENT_HANDLERS = SubscriptionEventCallbacks(use_default_callbacks=False)
 
 
 class SwitchedSubscription:
     """A subscription created when switched on and destroyed when switched off.
+
+    Safe to switch from any thread while an executor spins the node (the
+    subscription has no QoS-event handlers, see :data:`NO_EVENT_HANDLERS`).
 
     Args:
         node: The node that subscribes.
@@ -54,7 +64,7 @@ class SwitchedSubscription:
             if self._on_start is not None:
                 self._on_start()
             self._subscription = self._node.create_subscription(
-                *self._args, callback_group=self._group)
+                *self._args, callback_group=self._group, event_callbacks=NO_EVENT_HANDLERS)
             return True
         if not on and self._subscription is not None:
             self._node.destroy_subscription(self._subscription)

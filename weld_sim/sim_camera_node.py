@@ -40,6 +40,7 @@ from weld_core.conversions import array_to_image, intrinsics_to_camera_info
 from weld_core.errors import WeldError
 from weld_core.node_runner import run_node
 from weld_core.qos import IMAGE_QOS, LATEST_QOS
+from weld_core.switched_subscription import NO_EVENT_HANDLERS
 from weld_sim.calibration import camera_from_dict, config_dir, read_yaml
 from weld_sim.camera_model import CameraRenderer, CameraSpec
 from weld_sim.node_common import node_rng, pose_from_msg, start_sim_node
@@ -141,7 +142,8 @@ class SimCameraNode(Node):
 
         self._pose = None
         subscription = self.create_subscription(PoseStamped, '/sim/tcp_pose_true', on_pose,
-                                                LATEST_QOS, callback_group=self._pose_group)
+                                                LATEST_QOS, callback_group=self._pose_group,
+                                                event_callbacks=NO_EVENT_HANDLERS)
         try:
             return arrived.wait(self._pose_timeout_s)
         finally:
