@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import math
 import threading
-import time
 from pathlib import Path as FilePath
 
 import numpy as np
@@ -45,6 +44,7 @@ from weld_core.errors import WeldError
 from weld_core.frames import Pose
 from weld_core.groove import VGroove
 from weld_core.action_client import ThreadSafeActionClient
+from weld_core.async_wait import await_future, wait_until
 from weld_core.node_runner import run_node
 from weld_core.parameters import Param, declare
 from weld_core.qos import LATCHED_QOS, SENSOR_QOS, STATE_QOS
@@ -289,20 +289,24 @@ class LaserProfilerNode(Node):
             return GoalResponse.REJECT
         return GoalResponse.ACCEPT
 
-    def _execute(self, goal_handle) -> ScanSeam.Result:
+    async def _execute(self, goal_handle) -> ScanSeam.Result:
+        # a coroutine: it waits for the moves without holding the executor, whose
+        # callbacks meanwhile take the scan's profiles and poses
         goal: ScanSeam.Goal = goal_handle.request
         result = ScanSeam.Result()
         try:
             subscribed = self._pose_stream.switch(True)
             try:
                 if subscribed:
-                    # the bridge streams poses all the time: the legs start from one
-                    self._wait_for_first_pose()
-                self._switch_transfer(True)
+                    # the bridge streams poses all the time: the legs start from one.
+                    # Without one the scan goes on: its approach move brings poses from
+                    # a bridge that streams only while it moves
+                    await wait_until(self, self._has_poses, 2.0)
+                await self._switch_transfer(True)
                 try:
-                    scan = self._run_scan(goal_handle, goal)
+                    scan = await self._run_scan(goal_handle, goal)
                 finally:
-                    self._switch_transfer(False)
+                    await self._switch_transfer(False)
             finally:
                 self._pose_stream.switch(self._transfer is None)
         except _Cancelled:
@@ -337,21 +341,11 @@ class LaserProfilerNode(Node):
         with self._lock:
             self._poses.clear()     # no interpolation across the time without poses
 
-    def _wait_for_first_pose(self, timeout_s: float = 2.0) -> None:
-        """Wait (wall time, at most ``timeout_s``) for the first TCP pose of a new subscription.
+    def _has_poses(self) -> bool:
+        with self._lock:
+            return len(self._poses) > 0
 
-        Without one the scan goes on: its approach move brings poses from a
-        bridge that streams only while it moves.
-        """
-        deadline = time.monotonic() + timeout_s
-        waiter = threading.Event()
-        while time.monotonic() < deadline:
-            with self._lock:
-                if len(self._poses):
-                    return
-            waiter.wait(0.01)
-
-    def _switch_transfer(self, on: bool) -> None:
+    async def _switch_transfer(self, on: bool) -> None:
         """Start or stop the profiler's profile transfer, where a service for it is set.
 
         Raises:
@@ -359,17 +353,18 @@ class LaserProfilerNode(Node):
         """
         if self._transfer is None:
             return
-        if not self._transfer.wait_for_service(timeout_sec=5.0):
+        if not await wait_until(self, self._transfer.service_is_ready, 5.0, poll_s=0.1):
             if on:
                 raise SeamScanError(f'profile transfer service {self._transfer.srv_name} '
                                     'is not available')
             return
-        response = _wait(self._transfer.call_async(SetBool.Request(data=on)), 5.0)
+        response = await await_future(self, self._transfer.call_async(SetBool.Request(data=on)),
+                                      5.0)
         if on and (response is None or not response.success):
             raise SeamScanError('the profiler did not start its profile transfer'
                                 + (f': {response.message}' if response is not None else ''))
 
-    def _run_scan(self, goal_handle, goal: ScanSeam.Goal):
+    async def _run_scan(self, goal_handle, goal: ScanSeam.Goal):
         seam_frame = msg_to_pose(goal.seam_frame)
         length_mm = goal.scan_length / MM
         speed_mm_s = goal.speed / MM
@@ -381,9 +376,9 @@ class LaserProfilerNode(Node):
         lead = laser_lead_mm(tcp_in_seam, self._hand_laser)
         start = seam_frame @ Pose(np.array([0.0, -lead, 0.0])) @ tcp_in_seam
         end = seam_frame @ Pose(np.array([0.0, length_mm - lead, 0.0])) @ tcp_in_seam
-        if not self._move.wait_for_server(timeout_sec=5.0):
+        if not await wait_until(self, self._move.server_is_ready, 5.0, poll_s=0.1):
             raise SeamScanError('the RSI bridge action /rsi/move_linear is not available')
-        self._move_to(goal_handle, start, self.get_parameter('approach_speed_mm_s').value)
+        await self._move_to(goal_handle, start, self.get_parameter('approach_speed_mm_s').value)
         legs = [(end, 1)]
         if self.get_parameter('both_directions').value and not goal.single_pass:
             legs.append((start, -1))
@@ -402,15 +397,18 @@ class LaserProfilerNode(Node):
                 # begins after the newest TCP pose seen before its move starts
                 with self._lock:
                     self._legs.append((self._poses.latest_stamp_s, direction))
-                self._move_to(goal_handle, target, speed_mm_s, base_distance_mm=travelled,
-                              leg_mm=length_mm)
+                await self._move_to(goal_handle, target, speed_mm_s,
+                                    base_distance_mm=travelled, leg_mm=length_mm)
                 # profiles of the leg's last millimetres may still be on their way
                 with self._lock:
                     leg_end_s = self._poses.latest_stamp_s
-                self._wait_for_profiles_until(leg_end_s)
+                if not await wait_until(self, lambda: self._profiled_until(leg_end_s), 3.0):
+                    self.get_logger().warning(
+                        f'no profile stamped after {leg_end_s:.3f} s within 3 s: the end of '
+                        'the leg may be missing')
                 travelled += length_mm
             # profiles stamped before the last pose still wait for a later pose
-            self._wait_for_pending()
+            await wait_until(self, self._nothing_pending, 1.0)
             with self._lock:
                 tagged = sorted(self._recording, key=lambda t: t.stamp_s)
                 unposed = self._unposed
@@ -438,29 +436,17 @@ class LaserProfilerNode(Node):
                 self._grooves[goal.joint_sequence] = groove
         return seam_frame, thin_profiles(tagged, spacing_mm, seam_frame), evaluation
 
-    def _wait_for_profiles_until(self, stamp_s: float, timeout_s: float = 3.0) -> None:
-        """Wait (wall time) until a profile stamped at or after ``stamp_s`` was processed."""
-        waiter = threading.Event()
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            with self._lock:
-                if self._last_profile_stamp_s >= stamp_s:
-                    return
-            waiter.wait(0.02)
-        self.get_logger().warning(f'no profile stamped after {stamp_s:.3f} s within '
-                                  f'{timeout_s:.0f} s: the end of the leg may be missing')
+    def _profiled_until(self, stamp_s: float) -> bool:
+        """Whether a profile stamped at or after ``stamp_s`` (s) was processed."""
+        with self._lock:
+            return self._last_profile_stamp_s >= stamp_s
 
-    def _wait_for_pending(self, timeout_s: float = 1.0) -> None:
-        done = threading.Event()
-        end = self.get_clock().now().nanoseconds + int(timeout_s * 1e9)
-        while self.get_clock().now().nanoseconds < end:
-            with self._lock:
-                if not self._pending:
-                    return
-            done.wait(0.02)
+    def _nothing_pending(self) -> bool:
+        with self._lock:
+            return not self._pending
 
-    def _move_to(self, goal_handle, target: Pose, speed_mm_s: float,
-                 base_distance_mm: float = 0.0, leg_mm: float = 0.0) -> None:
+    async def _move_to(self, goal_handle, target: Pose, speed_mm_s: float,
+                       base_distance_mm: float = 0.0, leg_mm: float = 0.0) -> None:
         goal = MoveLinear.Goal(
             target=pose_to_stamped(target, 'base', self.get_clock().now().to_msg()),
             speed=speed_mm_s * MM,
@@ -475,22 +461,19 @@ class LaserProfilerNode(Node):
             goal_handle.publish_feedback(fb)
 
         timeout = self.get_parameter('move_timeout_s').value
-        handle = _wait(self._move.send_goal_async(goal, feedback_callback=feedback), timeout,
-                       self.context)
+        handle = await await_future(
+            self, self._move.send_goal_async(goal, feedback_callback=feedback), timeout)
         if handle is None or not handle.accepted:
             raise SeamScanError('move_linear rejected or did not answer the goal')
         result_future = handle.get_result_async()
-        waited = 0.0
-        while not result_future.done():
-            if goal_handle.is_cancel_requested:
-                _wait(handle.cancel_goal_async(), 5.0)
-                raise _Cancelled()
-            threading.Event().wait(0.05)
-            waited += 0.05
-            if waited > timeout or not self.context.ok():
-                _wait(handle.cancel_goal_async(), 5.0, self.context)
-                raise SeamScanError(f'move_linear did not finish within {timeout:.0f} s'
-                                    if self.context.ok() else 'shutting down')
+        if not await wait_until(self, lambda: (result_future.done()
+                                               or goal_handle.is_cancel_requested), timeout):
+            await await_future(self, handle.cancel_goal_async(), 5.0)
+            raise SeamScanError(f'move_linear did not finish within {timeout:.0f} s'
+                                if self.context.ok() else 'shutting down')
+        if not result_future.done():
+            await await_future(self, handle.cancel_goal_async(), 5.0)
+            raise _Cancelled()
         move = result_future.result().result
         if not move.success:
             raise SeamScanError(f'move_linear failed: {move.message}')
@@ -498,20 +481,6 @@ class LaserProfilerNode(Node):
 
 class _Cancelled(Exception):
     """The scan goal was cancelled."""
-
-
-def _wait(future, timeout_s: float, context=None):
-    """Wait for a future completed by another executor thread; its result or None.
-
-    Gives up early when ``context`` shuts down, so the node can exit.
-    """
-    event = threading.Event()
-    future.add_done_callback(lambda _: event.set())
-    deadline = time.monotonic() + timeout_s
-    while not event.wait(min(0.1, max(deadline - time.monotonic(), 0.0))):
-        if time.monotonic() >= deadline or (context is not None and not context.ok()):
-            return None
-    return future.result()
 
 
 def _seconds_to_time(seconds: float):
@@ -559,7 +528,8 @@ def main(args: list[str] | None = None) -> None:
             rclpy.logging.get_logger('laser_profiler').fatal(f'cannot start: {exc}')
             raise SystemExit(2) from None
 
-    run_node(factory, args, multi_threaded=True)
+    # single-threaded: the scan action is a coroutine (half the CPU per profile)
+    run_node(factory, args)
 
 
 if __name__ == '__main__':
