@@ -10,7 +10,7 @@ from rclpy.task import Future
 from std_msgs.msg import String
 
 from conftest import wait_for
-from weld_core.async_wait import await_future, wait_until
+from weld_core.async_wait import await_future, run_in_thread, wait_until
 from weld_core.qos import STATE_QOS
 
 
@@ -105,3 +105,37 @@ def test_poll_s_checks_a_condition_that_no_callback_changes(spun):
     # or removed); polled: every 50 ms of the second as well
     assert calls['plain'] <= 5
     assert calls['polled'] > calls['plain'] + 5
+
+
+def test_run_in_thread_keeps_the_executor_free_and_hands_back_result_and_error(spun):
+    node, talker, executor = spun
+    got = []
+    arrived = threading.Event()
+    node.create_subscription(String, '/waiter/blocking',
+                             lambda msg: (got.append(msg), arrived.set()), STATE_QOS)
+    publisher = talker.create_publisher(String, '/waiter/blocking', STATE_QOS)
+
+    def blocking_until_a_message():
+        # a blocking wait for what a callback of the same executor delivers
+        assert arrived.wait(20.0), 'the executor was held: no callback ran'
+        return len(got)
+
+    def failing():
+        raise ValueError('bad input named here')
+
+    async def both():
+        count = await run_in_thread(node, blocking_until_a_message)
+        try:
+            await run_in_thread(node, failing)
+        except ValueError as exc:
+            return count, str(exc)
+        return count, None
+
+    task = executor.create_task(both)
+    assert wait_for(lambda: publisher.get_subscription_count() == 1, 10.0)
+    publisher.publish(String(data='go'))
+    assert wait_for(task.done, 30.0)
+    count, error = task.result()
+    assert count == 1
+    assert error == 'bad input named here'
+    assert not list(node.guards)

@@ -96,8 +96,7 @@ def run_job(options: DemoOptions, say=print) -> tuple[int, Path]:
     """
     import rclpy
     from weld_core.action_client import ThreadSafeActionClient
-    from weld_core.node_runner import MIN_THREADS
-    from rclpy.executors import MultiThreadedExecutor
+    from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
 
     from weld_bringup.recorder import BagRecorder
@@ -137,10 +136,10 @@ def run_job(options: DemoOptions, say=print) -> tuple[int, Path]:
         rclpy.init(context=context)
         node = rclpy.create_node('weld_demo', context=context,
                                  parameter_overrides=[Parameter('use_sim_time', value=True)])
-        # the recorder takes every topic of the cell: more threads than rclpy's CPU
-        # count, or a loaded machine leaves the last job status in its queue
-        executor = MultiThreadedExecutor(num_threads=max(MIN_THREADS, os.cpu_count() or 1),
-                                         context=context)
+        # the recorder takes every topic of the cell (~100 messages a second of sim time):
+        # single-threaded, as rclpy's multi-threaded executor costs twice the CPU per
+        # message (bench/RESULTS.md) and every callback here is short
+        executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
         spin_thread = threading.Thread(target=executor.spin, daemon=True)
         spin_thread.start()

@@ -34,6 +34,7 @@ from weld_bringup.job import (JobError, JobSettings, JobState, above, along_wire
 from weld_core.conversions import msg_to_point, msg_to_pose, pose_to_msg, pose_to_stamped
 from weld_core.frames import Pose
 from weld_core.action_client import ThreadSafeActionClient
+from weld_core.async_wait import run_in_thread
 from weld_core.node_runner import run_node
 from weld_core.parameters import Param, declare
 from weld_core.qos import RECORD_QOS, STATE_QOS
@@ -229,7 +230,12 @@ class Sequencer(Node):
         if handle is not None:
             handle.cancel_goal_async()  # the bridge ramps the motion down
 
-    def _execute(self, goal_handle):
+    async def _execute(self, goal_handle):
+        # the job's steps wait on the other nodes' answers in blocking code: on a thread
+        # of its own, the single-threaded executor meanwhile takes those answers
+        return await run_in_thread(self, self._run_goal, goal_handle)
+
+    def _run_goal(self, goal_handle):
         with self._busy:
             self._goal_handle = goal_handle
             self._abort.clear()
@@ -723,4 +729,4 @@ def _with_fill(empty_groove, rescan):
 
 def main(args: list[str] | None = None) -> None:
     """Run the sequencer node."""
-    run_node(Sequencer, args, multi_threaded=True)
+    run_node(Sequencer, args)

@@ -10,13 +10,19 @@ bench/RESULTS.md). A wall-clock (steady) one-shot timer bounds every wait and
 wakes the executor at its deadline, so a wait also ends when nothing else
 happens.
 
+A long operation written as blocking code (waits on events set by the
+executor's callbacks) runs in :func:`run_in_thread` instead: on a thread of
+its own, while the coroutine that started it waits for it.
+
 Node-layer helper (imports rclpy), beside ``node_runner``.
 """
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Callable
+from typing import Any
 
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -81,3 +87,46 @@ async def await_future(node: Node, future: Future, timeout_s: float):
     if not await wait_until(node, future.done, timeout_s):
         return None
     return future.result()
+
+
+async def run_in_thread(node: Node, function: Callable[..., Any], *args: Any) -> Any:
+    """Run blocking ``function(*args)`` on a thread of its own and wait for it.
+
+    The function may wait on futures and events that the node's executor
+    completes: the executor stays free meanwhile. Its end wakes the executor
+    at once (a guard condition), so no polling delays the result.
+
+    Args:
+        node: The node whose executor runs the calling coroutine.
+        function: What to run; it must end (a daemon thread is left behind
+            only when the context shuts down first).
+        *args: Its arguments.
+
+    Returns:
+        What the function returned.
+
+    Raises:
+        Exception: What the function raised, re-raised here.
+    """
+    outcome: dict[str, Any] = {}
+    wake = node.create_guard_condition(lambda: None)
+
+    def target() -> None:
+        try:
+            outcome['result'] = function(*args)
+        except BaseException as exc:  # noqa: BLE001 - handed to the awaiting coroutine
+            outcome['error'] = exc
+        finally:
+            wake.trigger()
+
+    thread = threading.Thread(target=target, name=getattr(function, '__name__', 'worker'),
+                              daemon=True)
+    thread.start()
+    try:
+        while not outcome and node.context.ok():
+            await _NextWakeUp()
+    finally:
+        node.destroy_guard_condition(wake)
+    if 'error' in outcome:
+        raise outcome['error']
+    return outcome.get('result')

@@ -10,8 +10,8 @@ image is still consistent), and returns every joint ordered by sequence
 number. Publishes ``/localization/joints`` (JointLocationArray, LATCHED_QOS)
 and ``/localization/debug_image`` (the detections drawn).
 
-The service runs in a reentrant callback group on a MultiThreadedExecutor, so
-images and poses keep arriving while it waits or computes.
+The service callback is a coroutine: it waits for the frame without holding
+the (single-threaded) executor, so images and poses keep arriving meanwhile.
 """
 
 from __future__ import annotations
@@ -32,6 +32,7 @@ from std_srvs.srv import Trigger
 from weld_interfaces.msg import JointLocationArray
 from weld_interfaces.srv import Localize
 
+from weld_core.async_wait import wait_until
 from weld_core.conversions import (ConversionError, array_to_image, camera_info_to_intrinsics,
                                    image_to_array, msg_to_pose, stamp_to_seconds)
 from weld_core.errors import WeldError
@@ -98,7 +99,7 @@ class QrLocalizerNode(Node):
         except WeldError as exc:
             self.get_logger().fatal(f'cannot start: {exc}')
             raise SystemExit(2) from exc
-        self._lock = threading.Condition()
+        self._lock = threading.Lock()
         self._image: Image | None = None
         self._image_count = 0
         self._camera: tuple[np.ndarray, np.ndarray] | None = None
@@ -181,7 +182,6 @@ class QrLocalizerNode(Node):
         with self._lock:
             self._image = msg
             self._image_count += 1
-            self._lock.notify_all()
 
     def _on_camera_info(self, msg: CameraInfo) -> None:
         try:
@@ -191,7 +191,6 @@ class QrLocalizerNode(Node):
             return
         with self._lock:
             self._camera = (k, d)
-            self._lock.notify_all()
 
     def _on_pose(self, msg: PoseStamped) -> None:
         try:
@@ -208,20 +207,21 @@ class QrLocalizerNode(Node):
         with self._lock:
             self._poses.clear()     # no interpolation across the time without poses
 
-    def _on_localize(self, request: Localize.Request,
-                     response: Localize.Response) -> Localize.Response:
+    def _has_poses(self) -> bool:
+        with self._lock:
+            return len(self._poses) > 0
+
+    async def _on_localize(self, request: Localize.Request,
+                           response: Localize.Response) -> Localize.Response:
         if self._trigger is None:
-            return self._localize_request(request, response)
+            return await self._localize_request(request, response)
         with self._lock:
             self._localizing += 1       # concurrent requests share the subscription
         self._pose_stream.switch(True)
         try:
             # the frame of the trigger below is stamped after this pose: the buffer covers it
-            with self._lock:
-                deadline = time.monotonic() + 2.0
-                while not len(self._poses) and time.monotonic() < deadline:
-                    self._lock.wait(0.01)
-            return self._localize_request(request, response)
+            await wait_until(self, self._has_poses, 2.0)
+            return await self._localize_request(request, response)
         finally:
             with self._lock:
                 self._localizing -= 1
@@ -229,32 +229,34 @@ class QrLocalizerNode(Node):
             if last:
                 self._pose_stream.switch(False)
 
-    def _localize_request(self, request: Localize.Request,
-                          response: Localize.Response) -> Localize.Response:
+    async def _localize_request(self, request: Localize.Request,
+                                response: Localize.Response) -> Localize.Response:
         timeout = request.timeout if request.timeout > 0 else \
             self.get_parameter('default_timeout_s').value
         with self._lock:
             seen = self._image_count
         if self._trigger is not None:
-            if not self._trigger.wait_for_service(timeout_sec=timeout):
+            if not await wait_until(self, self._trigger.service_is_ready, timeout, poll_s=0.1):
                 response.success = False
                 response.message = (f'camera trigger {self._trigger.srv_name} is not available')
                 return self._fail(response)
-        next_trigger = time.monotonic()
+
+        def arrived() -> bool:
+            # an image newer than the call, and intrinsics to go with it
+            with self._lock:
+                return self._image_count != seen and self._camera is not None
+
+        deadline = time.monotonic() + timeout
+        while (remaining := deadline - time.monotonic()) > 0 and self.context.ok():
+            wait_s = remaining
+            if self._trigger is not None:
+                # the frame arrives on the topic; a best-effort 5 MP frame can be
+                # lost, so trigger again until one comes
+                self._trigger.call_async(Trigger.Request())
+                wait_s = min(remaining, self.get_parameter('retrigger_s').value)
+            if await wait_until(self, arrived, wait_s):
+                break
         with self._lock:
-            deadline = time.monotonic() + timeout
-            # wait for an image newer than the call, and intrinsics to go with it
-            while (self._image_count == seen or self._camera is None) and self.context.ok():
-                now = time.monotonic()
-                remaining = deadline - now
-                if remaining <= 0:
-                    break
-                if self._trigger is not None and now >= next_trigger:
-                    # the frame arrives on the topic; a best-effort 5 MP frame can be
-                    # lost, so trigger again until one comes
-                    self._trigger.call_async(Trigger.Request())
-                    next_trigger = now + self.get_parameter('retrigger_s').value
-                self._lock.wait(min(remaining, 0.1))
             image, camera = self._image, self._camera
             fresh = self._image_count != seen
         if image is None:
@@ -308,7 +310,7 @@ class QrLocalizerNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Run the qr_localizer node."""
-    run_node(QrLocalizerNode, args, multi_threaded=True)
+    run_node(QrLocalizerNode, args)
 
 
 if __name__ == '__main__':

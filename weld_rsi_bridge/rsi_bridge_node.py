@@ -28,6 +28,7 @@ from rclpy.parameter import Parameter
 from geometry_msgs.msg import PoseStamped
 from std_srvs.srv import Trigger
 
+from weld_core.async_wait import run_in_thread
 from weld_core.conversions import ConversionError, msg_to_pose, msg_to_vector, seconds_to_stamp
 from weld_core.errors import WeldError
 from weld_core.node_runner import run_node
@@ -277,7 +278,12 @@ class RsiBridgeNode(Node):
         # Accepted here so that a refusal can carry its reason in the result.
         return GoalResponse.ACCEPT
 
-    def _execute(self, goal_handle) -> MoveLinear.Result:
+    async def _execute(self, goal_handle) -> MoveLinear.Result:
+        # the move's feedback loop blocks: on a thread of its own, the single-threaded
+        # executor meanwhile serves stops, corrections and other goals
+        return await run_in_thread(self, self._run_move, goal_handle)
+
+    def _run_move(self, goal_handle) -> MoveLinear.Result:
         goal: MoveLinear.Goal = goal_handle.request
         result = MoveLinear.Result()
         try:
@@ -330,7 +336,7 @@ class RsiBridgeNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Run rsi_bridge."""
-    run_node(RsiBridgeNode, args, multi_threaded=True)
+    run_node(RsiBridgeNode, args)
 
 
 if __name__ == '__main__':
