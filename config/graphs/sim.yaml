@@ -25,10 +25,12 @@ nodes:
       rsi_config: $(config)/rsi/sim/RSI_EthernetConfig_relative.xml
       correction_mode: relative
       max_offset_deg: 180.0       # the torch turns more than 90 deg from the start pose
-      # 3x: at the 6x the RSI pair now reaches under load, the wall-clock latency of the
-      # scan's start (transfer switch-on, action hand-offs) cost the measuring scan ~9 mm
-      # of the seam start and the e2e job its fill (seen at load 15-20); at 3x it passes.
-      max_real_time_factor: 3.0
+      # 6x: with every node on a single-threaded executor the whole job ran at 5.9x
+      # (bench/RESULTS.md) with the 3x runs' results; before that, the wall-clock latency
+      # of a scan's start (a laser_profiler on the multi-threaded executor, 0.24-0.44 s
+      # of CPU per sim s) cost the measuring scan ~9 mm of the seam start at 6x and load
+      # 15-20, and the cap was 3x.
+      max_real_time_factor: 6.0
       clock_every_n_cycles: 25    # /clock every 100 ms of sim time: each is a callback in every node
       pose_every_n_cycles: 10     # /sim/tcp_pose_true every 40 ms: the welder takes each (deposit, touch)
       joints_every_n_cycles: 5    # AIPos (IK) every 20 ms: nothing here reads it, RIst is exact
