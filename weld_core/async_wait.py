@@ -5,10 +5,10 @@ condition need not hold an executor thread: written as a coroutine, it yields
 to the executor and is resumed after each batch of callbacks the executor ran
 (rclpy re-runs in-progress tasks before every wait). So a node whose long
 operation is such a coroutine can spin on a single-threaded executor, which
-costs half the CPU per callback of the multi-threaded one here (measured in
-bench/RESULTS.md). A wall-clock (steady) one-shot timer bounds every wait and
-wakes the executor at its deadline, so a wait also ends when nothing else
-happens.
+costs a fraction of the CPU per message of the multi-threaded one here (a
+scanning laser_profiler 5-9x less, bench/RESULTS.md). A wall-clock (steady)
+timer bounds every wait and wakes the executor at its deadline, so a wait
+also ends when nothing else happens.
 
 A long operation written as blocking code (waits on events set by the
 executor's callbacks) runs in :func:`run_in_thread` instead: on a thread of
@@ -117,7 +117,10 @@ async def run_in_thread(node: Node, function: Callable[..., Any], *args: Any) ->
         except BaseException as exc:  # noqa: BLE001 - handed to the awaiting coroutine
             outcome['error'] = exc
         finally:
-            wake.trigger()
+            try:
+                wake.trigger()
+            except Exception:  # noqa: BLE001 - destroyed: the waiter left at shutdown
+                pass
 
     thread = threading.Thread(target=target, name=getattr(function, '__name__', 'worker'),
                               daemon=True)
