@@ -1,6 +1,6 @@
 """Fast mode of the whole simulated cell: sim time over wall time while it welds and scans (JSON).
 
-    .venv/bin/python bench/bench_cell_fast_mode.py [--robot-rt-priority 50] [--weld-mm 300]
+    .venv/bin/python bench/bench_cell_fast_mode.py [--robot-rt-priority 50] [--weld-mm 300] [-p NODE.PARAM:=VALUE]
 
 ``config/graphs/sim.yaml`` as the main job brings it up (each node its own
 process, the sensors in lockstep with sim time on ``/sim/pace``), without the
@@ -35,6 +35,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
@@ -91,7 +92,15 @@ def main() -> None:
                         help='length of the root pass welded, mm (the joint is 300)')
     parser.add_argument('--cap', type=float, default=0.0,
                         help="sim_robot's max_real_time_factor (0: none)")
+    parser.add_argument('-p', '--param', action='append', default=[], metavar='NODE.PARAM:=VALUE',
+                        help='parameter override of the graph (repeatable; VALUE is YAML)')
     args = parser.parse_args()
+    extra = {}
+    for item in args.param:
+        key, sep, value = item.partition(':=')
+        if not sep or '.' not in key:
+            parser.error(f'--param {item!r}: expected NODE.PARAM:=VALUE')
+        extra[key] = yaml.safe_load(value)
     isolated_ros_env()
 
     import rclpy
@@ -125,6 +134,7 @@ def main() -> None:
     overrides = {'sim_robot.max_real_time_factor': args.cap,
                  'sim_robot.rt_priority': args.robot_rt_priority,
                  'sim_robot.start_pose': [float(v) for v in above(start, seam, 30.0).to_kuka()]}
+    overrides.update(extra)
 
     context = Context()
     rclpy.init(context=context)
@@ -218,7 +228,7 @@ def main() -> None:
         'bench': 'cell_fast_mode', 'date': time.strftime('%Y-%m-%d %H:%M:%S'),
         'machine': f'{platform.node()} {os.cpu_count()} cpu {platform.machine()}',
         'load_average_1min': round(os.getloadavg()[0], 2),
-        'robot_rt_priority': args.robot_rt_priority, 'cap': args.cap,
+        'robot_rt_priority': args.robot_rt_priority, 'cap': args.cap, 'params': extra,
         'root_pass': {'travel_speed_mm_s': root.travel_speed_mm_s,
                       'weave_mm': root.weave_width_mm, 'weave_hz': root.weave_frequency_hz,
                       'welded_mm': round((fraction - run_in) * joint.groove.length_mm, 1)},

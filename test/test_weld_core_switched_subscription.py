@@ -45,18 +45,24 @@ def test_subscribes_only_while_on_and_calls_on_start_for_each_new_subscription(r
         talker.destroy_node()
 
 
-def test_switching_from_another_thread_while_a_multi_threaded_executor_spins(ros_context):
-    """The job's nodes switch from their action threads while a MultiThreadedExecutor
-    builds wait sets; with rclpy's default QoS-event handler on the subscription this
-    raced into InvalidHandle and ended qr_localizer. 300 switches under a 2 kHz stream."""
-    from rclpy.executors import MultiThreadedExecutor
-
-    node = Node('switched_mt', context=ros_context)
-    talker = Node('talker_mt', context=ros_context)
+def test_switching_from_callbacks_under_a_fast_stream_keeps_the_executor_spinning(ros_context):
+    """The nodes switch in their own callbacks and coroutines, on a single-threaded
+    executor: 300 switches from a timer under a 2 kHz stream, and spin() goes on."""
+    node = Node('switched_st', context=ros_context)
+    talker = Node('talker_st', context=ros_context)
     publisher = talker.create_publisher(String, '/switched/fast', STATE_QOS)
     got = []
     stream = SwitchedSubscription(node, String, '/switched/fast', got.append, STATE_QOS)
-    executor = MultiThreadedExecutor(num_threads=4, context=ros_context)
+    switches = []
+
+    def toggle():
+        if len(switches) < 300:
+            switches.append(stream.switch(len(switches) % 2 == 0))
+        else:
+            stream.switch(True)
+
+    node.create_timer(0.002, toggle)
+    executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
     failures = []
 
@@ -78,11 +84,10 @@ def test_switching_from_another_thread_while_a_multi_threaded_executor_spins(ros
     publishing = threading.Thread(target=publish, daemon=True)
     publishing.start()
     try:
-        for k in range(300):
-            stream.switch(k % 2 == 0)
-            time.sleep(0.002)
-        stream.switch(True)
-        assert wait_for(lambda: len(got) > 0, 10.0)
+        assert wait_for(lambda: len(switches) == 300, 60.0)
+        assert switches.count(True) == 150      # every "on" created a subscription
+        received = len(got)
+        assert wait_for(lambda: len(got) > received, 10.0)
         assert spinner.is_alive() and not failures, failures
     finally:
         stop.set()

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from geometry_msgs.msg import PoseStamped
-from rclpy.executors import MultiThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
@@ -64,16 +64,18 @@ class FakeRobot(Node):
 
 
 class Spinning:
-    """Nodes on a 4-thread executor, and a thread stepping the fake robot every 10 ms."""
+    """Each node on a single-threaded executor and thread of its own (as each runs in
+    its own process), and a thread stepping the fake robot every 10 ms."""
 
     def __init__(self, context, nodes, robot: FakeRobot):
         self.nodes = nodes
         self.robot = robot
-        self.executor = MultiThreadedExecutor(num_threads=4, context=context)
-        for n in nodes:
-            self.executor.add_node(n)
-        self.spinner = threading.Thread(target=self.executor.spin, daemon=True)
-        self.spinner.start()
+        self.executors = [SingleThreadedExecutor(context=context) for _ in nodes]
+        self.spinners = []
+        for node, executor in zip(nodes, self.executors):
+            executor.add_node(node)
+            self.spinners.append(threading.Thread(target=executor.spin, daemon=True))
+            self.spinners[-1].start()
         self._stop = threading.Event()
         self._clock = None
 
@@ -96,8 +98,9 @@ class Spinning:
     def close(self):
         self.stop_clock()
         time.sleep(0.2)          # let callbacks already taken by the executor finish
-        self.executor.shutdown()
-        self.spinner.join(timeout=10.0)
+        for executor, spinner in zip(self.executors, self.spinners):
+            executor.shutdown()
+            spinner.join(timeout=10.0)
         for n in self.nodes:
             n.destroy_node()
 

@@ -5,13 +5,16 @@ Each ``*_node.py`` ends with::
     def main(args=None):
         run_node(MyNode, args)
 
-which initialises rclpy, spins the node, and shuts down cleanly on Ctrl-C or an
-external shutdown, as ros2/demos does on the jazzy branch.
+which initialises rclpy, spins the node on a SingleThreadedExecutor, and shuts
+down cleanly on Ctrl-C or an external shutdown, as ros2/demos does on the
+jazzy branch. Every node here spins single-threaded: a callback that waits is
+a coroutine or hands its blocking part to a thread (``weld_core.async_wait``);
+rclpy's MultiThreadedExecutor cost a node several times the CPU per message
+(bench/RESULTS.md), and a subscription destroyed by one of its threads while
+another iterates the node's subscriptions raises InvalidHandle in ``spin``.
 
-Three guards for loaded machines: a multi-threaded node gets at least
-``MIN_THREADS`` threads (rclpy's default is the CPU count, 2 here, and a node
-whose action callback waits keeps one of them), a message that rclpy
-fails to take under load (``RuntimeError: Unable to convert call argument``,
+Two guards for loaded machines: a message that rclpy fails to take under
+load (``RuntimeError: Unable to convert call argument``,
 ros/joint_state_publisher#117: the take returns nothing) costs that message,
 not the process, and a shutdown that races the executor's wait set (an
 ``RCLError`` on the invalid context) ends the node as cleanly as Ctrl-C.
@@ -19,32 +22,26 @@ not the process, and a shutdown that races the executor's wait set (an
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
-MIN_THREADS = 4
 #: What rclpy's pybind take raises when the take under load returned no message.
 _FAILED_TAKE = 'Unable to convert call argument'
 
 
-def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
-             multi_threaded: bool = False) -> None:
+def run_node(node_factory: Callable[[], Node], args: list[str] | None = None) -> None:
     """Initialise rclpy, spin one node until shutdown, and clean up.
 
     Args:
         node_factory: Callable creating the node (usually the Node subclass).
         args: Command-line arguments (``--ros-args`` ...), as given to ``main``.
-        multi_threaded: Spin on a MultiThreadedExecutor (for nodes whose action
-            callbacks wait on other services or actions).
     """
     rclpy.init(args=args)
     node = None
-    executor = (MultiThreadedExecutor(num_threads=max(MIN_THREADS, os.cpu_count() or 1))
-                if multi_threaded else SingleThreadedExecutor())
+    executor = SingleThreadedExecutor()
     try:
         node = node_factory()
         executor.add_node(node)

@@ -27,8 +27,12 @@ NO_EVENT_HANDLERS = SubscriptionEventCallbacks(use_default_callbacks=False)
 class SwitchedSubscription:
     """A subscription created when switched on and destroyed when switched off.
 
-    Safe to switch from any thread while an executor spins the node (the
-    subscription has no QoS-event handlers, see :data:`NO_EVENT_HANDLERS`).
+    Switch it on the thread that spins the node (a callback or coroutine of
+    its single-threaded executor, as every node here has): destroyed from
+    another thread, the subscription can be met by the executor between its
+    wait and its look at the node's subscriptions, and rclpy's ``spin`` then
+    raises InvalidHandle (seen in a test on a multi-threaded executor). It has
+    no QoS-event handlers either (:data:`NO_EVENT_HANDLERS`).
 
     Args:
         node: The node that subscribes.

@@ -10,9 +10,9 @@ CameraInfo carries the NOMINAL intrinsics from ``camera_info_file`` (default
 config/cell/camera_info.yaml), as a real driver publishes the calibration file
 it was given, not the unknowable truth.
 
-Rendering a 5 MP frame takes a sizeable fraction of a second, so it runs in
-its own callback group on a multi-threaded executor and pose updates keep
-flowing meanwhile.
+Rendering a 5 MP frame takes a sizeable fraction of a second, on the node's
+single-threaded executor: the frame is rendered at the pose it started from,
+and the poses that arrive meanwhile are taken after it (the latest counts).
 
 With ``trigger_mode`` the camera is software-triggered, as industrial cameras
 in a cell usually are: no frame runs on a timer, and each call of
@@ -26,7 +26,6 @@ at 20x fast mode, for a frame every minute or so.
 
 from __future__ import annotations
 
-import threading
 from pathlib import Path
 
 from geometry_msgs.msg import PoseStamped
@@ -36,6 +35,7 @@ from rclpy.qos_overriding_options import QoSOverridingOptions
 from sensor_msgs.msg import CameraInfo, Image
 from std_srvs.srv import Trigger
 
+from weld_core.async_wait import wait_until
 from weld_core.conversions import array_to_image, intrinsics_to_camera_info
 from weld_core.errors import WeldError
 from weld_core.node_runner import run_node
@@ -123,30 +123,24 @@ class SimCameraNode(Node):
         if pose is not None:
             self._pose, self._stamp = pose, msg.header.stamp
 
-    def _on_trigger(self, _request, response):
-        # a bounded wait on this service's own callback group, as the rendering after it
-        response.success = self._wait_for_pose() and self._publish()
+    async def _on_trigger(self, _request, response):
+        # a coroutine: the pose it waits for comes through this node's own executor
+        response.success = await self._wait_for_pose() and self._publish()
         response.message = ('frame published' if response.success else
                             f'no true TCP pose within {self._pose_timeout_s:g} s '
                             '(/sim/tcp_pose_true: is sim_robot cycling?): no frame')
         return response
 
-    def _wait_for_pose(self) -> bool:
+    async def _wait_for_pose(self) -> bool:
         """Take the next true pose (trigger mode); False when none comes in time."""
-        arrived = threading.Event()
-
-        def on_pose(msg: PoseStamped) -> None:
-            self._on_pose(msg)
-            if self._pose is not None:
-                arrived.set()
-
         self._pose = None
-        subscription = self.create_subscription(PoseStamped, '/sim/tcp_pose_true', on_pose,
+        subscription = self.create_subscription(PoseStamped, '/sim/tcp_pose_true', self._on_pose,
                                                 LATEST_QOS, callback_group=self._pose_group,
                                                 event_callbacks=NO_EVENT_HANDLERS)
         try:
-            return arrived.wait(self._pose_timeout_s)
+            return await wait_until(self, lambda: self._pose is not None, self._pose_timeout_s)
         finally:
+            # on the executor's own thread: no other thread is iterating the subscriptions
             self.destroy_subscription(subscription)
 
     def _publish(self) -> bool:
@@ -163,7 +157,7 @@ class SimCameraNode(Node):
 
 def main(args=None) -> None:
     """Run the sim_camera node."""
-    run_node(SimCameraNode, args, multi_threaded=True)
+    run_node(SimCameraNode, args)
 
 
 if __name__ == '__main__':
