@@ -139,3 +139,22 @@ def test_run_in_thread_keeps_the_executor_free_and_hands_back_result_and_error(s
     assert count == 1
     assert error == 'bad input named here'
     assert not list(node.guards)
+
+
+def test_a_coroutine_service_in_the_default_callback_group_still_times_out(spun):
+    """The caller's group is held while its coroutine waits: the wake-ups must not be in it."""
+    from std_srvs.srv import Trigger
+
+    node, talker, _ = spun
+
+    async def slow(_request, response):
+        response.success = await wait_until(node, lambda: False, 0.3)
+        response.message = 'waited'
+        return response
+
+    node.create_service(Trigger, '/waiter/slow', slow)      # the node's default group
+    client = talker.create_client(Trigger, '/waiter/slow')
+    assert client.wait_for_service(timeout_sec=10.0)
+    future = client.call_async(Trigger.Request())
+    assert wait_for(future.done, 20.0)
+    assert future.result().message == 'waited' and not future.result().success

@@ -24,6 +24,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.task import Future
@@ -60,8 +61,10 @@ async def wait_until(node: Node, predicate: Callable[[], bool], timeout_s: float
         return True
     deadline_s = time.monotonic() + timeout_s
     period_s = min(poll_s, timeout_s) if poll_s else timeout_s
-    # its ticks wake the executor, which then resumes this coroutine
-    timer = node.create_timer(max(period_s, 1e-3), lambda: None, clock=_STEADY)
+    # its ticks wake the executor, which then resumes this coroutine; in a group of its
+    # own, as the caller's (maybe the node's default, mutually exclusive) is held by it
+    timer = node.create_timer(max(period_s, 1e-3), lambda: None,
+                              callback_group=ReentrantCallbackGroup(), clock=_STEADY)
     try:
         while not predicate():
             if time.monotonic() >= deadline_s or not node.context.ok():
@@ -109,7 +112,7 @@ async def run_in_thread(node: Node, function: Callable[..., Any], *args: Any) ->
         Exception: What the function raised, re-raised here.
     """
     outcome: dict[str, Any] = {}
-    wake = node.create_guard_condition(lambda: None)
+    wake = node.create_guard_condition(lambda: None, callback_group=ReentrantCallbackGroup())
 
     def target() -> None:
         try:
