@@ -47,12 +47,15 @@ nodes:
       rate_hz: 25.0               # 5 profiles per mm at the paper's 5 mm/s scan
       use_sim_time: false         # profiles on the true poses' clock: no /clock to take
       transfer_on_start: false    # laser_profiler switches the transfer on for each scan
+      pace_lead_s: 0.4            # a horizon on /sim/pace every 100 ms of sim time, not every
+                                  # profile: each is a callback in sim_robot beside its RSI thread
     restart: true
   - name: sim_welder
     executable: sim_welder
     parameters:
       state_rate_hz: 10.0         # a sim-time timer ticks with /clock (10 Hz); the touch input
                                   # is published as it switches
+      pace_lead_s: 0.4            # a horizon every 100 ms of sim time, not every pose (40 ms)
     required: true
 
   # --- the welding nodes
