@@ -19,8 +19,8 @@ from rclpy.qos import QoSProfile
 #: No QoS-event handlers: each is a waitable that a multi-threaded executor may be
 #: adding to its wait set when another thread destroys the subscription, and rclpy
 #: does not catch that race for waitables (InvalidHandle "destruction was requested"
-#: ended qr_localizer in a job); plain subscriptions it does catch. The price: an
-#: incompatible QoS offered on these topics is not logged by rclpy's default handler.
+#: ended qr_localizer in a job). The price: an incompatible QoS offered on these
+#: topics is not logged by rclpy's default handler.
 NO_EVENT_HANDLERS = SubscriptionEventCallbacks(use_default_callbacks=False)
 
 
