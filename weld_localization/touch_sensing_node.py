@@ -8,14 +8,16 @@ along X and Z of {W} with the torch orientation unchanged.
 
 The robot moves only through the RSI bridge's action ``/rsi/move_linear``; the
 touch input is ``/welder/state`` (``touching``), read after each move from a
-state message that arrived after the move ended. The action's execute callback
-is a coroutine that waits on the bridge without holding the executor
-(``weld_core.async_wait``), so the node spins on a single-threaded executor.
+state message that arrived after the move ended. The search waits on the
+bridge and the welder in blocking code, on a thread of its own
+(``weld_core.async_wait.run_in_thread``), so the node's single-threaded
+executor takes the answers meanwhile.
 """
 
 from __future__ import annotations
 
 import threading
+import time
 from dataclasses import fields
 
 import numpy as np
@@ -31,7 +33,7 @@ from weld_core.conversions import ConversionError, msg_to_pose, pose_to_stamped
 from weld_core.errors import ConfigError, WeldError
 from weld_core.frames import Pose, kuka_abc_to_matrix, matrix_to_kuka_abc
 from weld_core.action_client import ThreadSafeActionClient
-from weld_core.async_wait import wait_until
+from weld_core.async_wait import run_in_thread
 from weld_core.node_runner import run_node
 from weld_core.parameters import Param, declare
 from weld_core.qos import STATE_QOS
@@ -83,7 +85,7 @@ class TouchSensingNode(Node):
         self._search_parameters()  # fail at start on an inconsistent set
 
         self._group = ReentrantCallbackGroup()
-        self._state_lock = threading.Lock()
+        self._state_lock = threading.Condition()
         self._touching: bool | None = None
         self._state_count = 0
         self._state_stamp_ns = 0
@@ -122,8 +124,9 @@ class TouchSensingNode(Node):
             self._touching = bool(msg.touching)
             self._state_count += 1
             self._state_stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            self._state_lock.notify_all()
 
-    async def _touch_after(self, count: int, not_before_ns: int = 0) -> bool:
+    def _touch_after(self, count: int, not_before_ns: int = 0) -> bool:
         """The touch input from a state message newer than ``count``.
 
         Args:
@@ -131,19 +134,18 @@ class TouchSensingNode(Node):
             not_before_ns: Also require a stamp at or after this node-clock time
                 (ignored for unstamped states).
         """
-        def arrived() -> bool:
-            with self._state_lock:
-                return self._state_count > count and not (
-                    0 < self._state_stamp_ns < not_before_ns)
-
-        if not await wait_until(self, arrived, self.get_parameter('touch_timeout_s').value):
-            with self._state_lock:
-                if self._state_count <= count:
-                    raise TouchSensingError('no /welder/state received: is the welder up?')
-                raise TouchSensingError(
-                    f'no /welder/state stamped after the move ended (newest '
-                    f'{self._state_stamp_ns / 1e9:.3f} s, needed {not_before_ns / 1e9:.3f} s)')
+        deadline = time.monotonic() + self.get_parameter('touch_timeout_s').value
         with self._state_lock:
+            while self._state_count <= count or (
+                    0 < self._state_stamp_ns < not_before_ns):
+                remaining = deadline - time.monotonic()
+                if remaining <= 0 and self._state_count <= count:
+                    raise TouchSensingError('no /welder/state received: is the welder up?')
+                if remaining <= 0:
+                    raise TouchSensingError(
+                        f'no /welder/state stamped after the move ended (newest '
+                        f'{self._state_stamp_ns / 1e9:.3f} s, needed {not_before_ns / 1e9:.3f} s)')
+                self._state_lock.wait(min(remaining, 0.05))
             return bool(self._touching)
 
     # --- action -------------------------------------------------------------------
@@ -154,18 +156,20 @@ class TouchSensingNode(Node):
             return GoalResponse.REJECT
         return GoalResponse.ACCEPT
 
-    async def _wait(self, future, timeout_s: float, what: str):
-        if not await wait_until(self, future.done, timeout_s):
+    def _wait(self, future, timeout_s: float, what: str):
+        done = threading.Event()
+        future.add_done_callback(lambda _: done.set())
+        if not done.wait(timeout_s):
             raise TouchSensingError(f'{what} timed out after {timeout_s:g} s')
         return future.result()
 
-    async def _move_to(self, target: Pose) -> tuple[Pose, int]:
+    def _move_to(self, target: Pose) -> tuple[Pose, int]:
         """One linear move through the bridge.
 
         Returns:
             The final TCP pose (base, mm) and the bridge's stamp of it (ns; 0 if unstamped).
         """
-        if not await wait_until(self, self._move.server_is_ready, 5.0, poll_s=0.1):
+        if not self._move.wait_for_server(timeout_sec=5.0):
             raise TouchSensingError('the RSI bridge action /rsi/move_linear is not available')
         goal = MoveLinear.Goal(target=pose_to_stamped(target, 'base',
                                                       self.get_clock().now().to_msg()),
@@ -173,11 +177,11 @@ class TouchSensingNode(Node):
                                acceleration=self.get_parameter('acceleration_mm_s2').value
                                / MM_PER_M)
         timeout = self.get_parameter('move_timeout_s').value
-        handle = await self._wait(self._move.send_goal_async(goal), 5.0, 'sending the move goal')
+        handle = self._wait(self._move.send_goal_async(goal), 5.0, 'sending the move goal')
         if not handle.accepted:
             raise TouchSensingError('the RSI bridge rejected the move')
         self._goal_handle = handle
-        result = (await self._wait(handle.get_result_async(), timeout, 'the move')).result
+        result = self._wait(handle.get_result_async(), timeout, 'the move').result
         self._goal_handle = None
         if not result.success:
             raise TouchSensingError(f'move failed: {result.message}')
@@ -189,10 +193,13 @@ class TouchSensingNode(Node):
             return target, end_ns
 
     async def _execute(self, goal_handle) -> TouchSense.Result:
+        return await run_in_thread(self, self._run_goal, goal_handle)
+
+    def _run_goal(self, goal_handle) -> TouchSense.Result:
         result = TouchSense.Result()
         with self._busy:
             try:
-                await self._run(goal_handle, result)
+                self._run(goal_handle, result)
             except WeldError as exc:
                 result.success = False
                 result.message = str(exc)
@@ -211,7 +218,7 @@ class TouchSensingNode(Node):
             self.get_logger().error(f'touch sensing failed: {result.message}')
         return result
 
-    async def _run(self, goal_handle, result: TouchSense.Result) -> None:
+    def _run(self, goal_handle, result: TouchSense.Result) -> None:
         start = msg_to_pose(goal_handle.request.start_pose)
         torch = kuka_abc_to_matrix(self.get_parameter('torch_a_deg').value,
                                    self.get_parameter('torch_b_deg').value,
@@ -221,7 +228,7 @@ class TouchSensingNode(Node):
         search = TouchSearch(self._search_parameters(), plate_b_deg)
         with self._state_lock:
             count = self._state_count
-        search.start(await self._touch_after(max(count - 1, 0)))
+        search.start(self._touch_after(max(count - 1, 0)))
         feedback = TouchSense.Feedback()
         while (move := search.next_move()) is not None:
             if goal_handle.is_cancel_requested:
@@ -229,14 +236,14 @@ class TouchSensingNode(Node):
             target = Pose(start.position_mm + joint_rotation @ np.array([move.x_mm, 0.0,
                                                                          move.z_mm]),
                           start.quaternion_xyzw)
-            reached, end_ns = await self._move_to(target)
+            reached, end_ns = self._move_to(target)
             settle_ns = int(self.get_parameter('touch_settle_s').value * 1e9)
             with self._state_lock:
                 count = self._state_count
             # from the move's end as the bridge stamped it: on sim time the node clock
             # lags the controller by up to one /clock step (100 ms in the sim graph)
             not_before_ns = max(end_ns, self.get_clock().now().nanoseconds) + settle_ns
-            touching = await self._touch_after(count, not_before_ns)
+            touching = self._touch_after(count, not_before_ns)
             offset = joint_rotation.T @ (reached.position_mm - start.position_mm)
             search.report(touching, float(offset[0]), float(offset[2]))
             feedback.touches = len(search.touches_mm)
