@@ -150,6 +150,19 @@ def wait_for(predicate, timeout_s: float = 60.0) -> bool:
     return False
 
 
+def stop_spinning(executor, thread, nodes=(), timeout_s: float = 10.0) -> None:
+    """Stop an executor that spins in ``thread``, wait for the thread, then destroy ``nodes``.
+
+    The join comes before the destruction: a node destroyed while the thread
+    still adds its entities to a wait set raises InvalidHandle in that thread.
+    """
+    executor.shutdown()
+    if thread.ident is not None:        # started
+        thread.join(timeout=timeout_s)
+    for node in nodes:
+        node.destroy_node()
+
+
 def pytest_configure(config):
     # A baseline for anything that initialises rclpy outside a test
     # (module-level code, session fixtures that forget the helper).

@@ -47,6 +47,39 @@ TOLERANT = ['--duration', '2', '--discovery', '8', '--min-rate-fraction', '0.5',
             '--max-late-fraction', '0.2', '--json']
 
 
+def _wait_for_first_message(topic: str, timeout_s: float) -> None:
+    """Block until ``topic`` (a transient-local String) delivers a message, or fail.
+
+    The talker runs on graph time: it publishes only once sim_robot's /clock
+    has reached it, which under load can come after the graph's publishers are
+    all discovered (what ``wait_until_ready`` waits for).
+    """
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from std_msgs.msg import String
+
+    from weld_core.qos import STATE_QOS
+
+    context = Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node(f'first_message_probe_{os.getpid()}', context=context,
+                             enable_rosout=False, start_parameter_services=False)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    received = []
+    node.create_subscription(String, topic, received.append, STATE_QOS)
+    try:
+        deadline = time.monotonic() + timeout_s
+        while not received and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.1)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    assert received, f'{topic}: no message in {timeout_s:.0f} s of wall time'
+
+
 def _doctor(path: Path, capsys, *extra: str) -> tuple[int, dict]:
     code = weld_main(['doctor', str(path), *TOLERANT, *extra])
     report = json.loads(capsys.readouterr().out)
@@ -68,6 +101,7 @@ def test_doctor_passes_on_a_live_graph_and_names_a_missing_node(tmp_path, capsys
         pc_side.wait_until_ready(topics=['/rsi/state', '/chatter'], timeout_s=30)
         with supervisor:
             supervisor.wait_until_ready(topics=['/rsi/tcp_pose'], timeout_s=30)
+            _wait_for_first_message('/chatter', timeout_s=30)
             code, checks = _doctor(path, capsys)
             assert code == 0, json.dumps(checks, indent=1)
             for name in ('/sim_robot', '/rsi_bridge', '/talker', '/clock', '/sim/tcp_pose_true',

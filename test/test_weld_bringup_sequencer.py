@@ -27,6 +27,7 @@ from weld_interfaces.action import MoveLinear, RunJob, ScanSeam, TouchSense
 from weld_interfaces.msg import JobStatus, JointLocation, RobotState, WeldPass
 from weld_interfaces.srv import Compensate, Localize, PlanSchedule, SetArc
 from weld_core.action_client import ThreadSafeActionClient
+from conftest import stop_spinning
 
 
 class FakeCell(Node):
@@ -198,9 +199,7 @@ def run_job(ros_context, faults=frozenset(), timeout_s=60.0, parameters=()):
         time.sleep(0.6)  # the last status
         return result_future.result().result, cell, statuses
     finally:
-        executor.shutdown()
-        for node in (cell, sequencer, client_node):
-            node.destroy_node()
+        stop_spinning(executor, spinner, (cell, sequencer, client_node))
 
 
 def test_whole_job_in_order(ros_context):

@@ -8,6 +8,7 @@ from rclpy.node import Node
 
 from weld_core.action_client import ThreadSafeActionClient
 from weld_interfaces.action import TouchSense
+from conftest import stop_spinning
 
 
 def test_goals_from_many_threads_all_complete(ros_context):
@@ -48,5 +49,4 @@ def test_goals_from_many_threads_all_complete(ros_context):
             thread.join(timeout=120)
         assert results == [True] * 100
     finally:
-        executor.shutdown()
-        node.destroy_node()
+        stop_spinning(executor, spinner, (node,))

@@ -9,7 +9,7 @@ from rclpy.node import Node
 from rclpy.task import Future
 from std_msgs.msg import String
 
-from conftest import wait_for
+from conftest import stop_spinning, wait_for
 from weld_core.async_wait import await_future, run_in_thread, wait_until
 from weld_core.qos import STATE_QOS
 
@@ -25,10 +25,7 @@ def spun(request, ros_context):
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
     yield node, talker, executor
-    executor.shutdown()
-    spinner.join(timeout=5.0)
-    node.destroy_node()
-    talker.destroy_node()
+    stop_spinning(executor, spinner, (node, talker))
 
 
 def test_a_coroutine_waits_for_a_condition_that_callbacks_of_the_same_executor_set(spun):

@@ -7,7 +7,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from std_msgs.msg import String
 
-from conftest import wait_for
+from conftest import stop_spinning, wait_for
 from weld_core.qos import STATE_QOS
 from weld_core.switched_subscription import SwitchedSubscription
 
@@ -39,10 +39,7 @@ def test_subscribes_only_while_on_and_calls_on_start_for_each_new_subscription(r
         assert [m.data for m in got] == ['a']
         assert stream.switch(True) and starts == [0, 1]
     finally:
-        executor.shutdown()
-        spinner.join(timeout=5.0)
-        node.destroy_node()
-        talker.destroy_node()
+        stop_spinning(executor, spinner, (node, talker))
 
 
 def test_switching_from_callbacks_under_a_fast_stream_keeps_the_executor_spinning(ros_context):
@@ -92,7 +89,4 @@ def test_switching_from_callbacks_under_a_fast_stream_keeps_the_executor_spinnin
     finally:
         stop.set()
         publishing.join(timeout=5.0)
-        executor.shutdown()
-        spinner.join(timeout=5.0)
-        node.destroy_node()
-        talker.destroy_node()
+        stop_spinning(executor, spinner, (node, talker))

@@ -31,6 +31,7 @@ from weld_sim.calibration import CellCalibration
 from weld_sim.profiler_model import ProfilerModel
 from weld_sim.scene import load_scene
 from weld_core.action_client import ThreadSafeActionClient
+from conftest import stop_spinning
 
 SCENE = load_scene('config/scenes/paper_three_joints.yaml')
 HAND_LASER = CellCalibration().hand_laser
@@ -113,10 +114,7 @@ def graph(ros_context):
     thread = threading.Thread(target=executor.spin, daemon=True)
     thread.start()
     yield laser, cell, client_node
-    executor.shutdown()
-    thread.join(timeout=5.0)
-    for n in (laser, cell, client_node):
-        n.destroy_node()
+    stop_spinning(executor, thread, (laser, cell, client_node))
 
 
 def _scan(client_node, goal, timeout_s=120.0):

@@ -18,7 +18,7 @@ from rclpy.context import Context
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 
-from conftest import REPO_ROOT, child_env
+from conftest import REPO_ROOT, child_env, stop_spinning
 from weld_bringup.supervisor import Supervisor
 from weld_core.conversions import msg_to_point, pose_to_msg
 from weld_core.frames import Pose
@@ -98,7 +98,7 @@ def test_scan_seam_on_the_simulated_cell(tmp_path, ros_domain_id):
                 assert handle.accepted
                 results[sequence] = _wait(handle.get_result_async(), 600).result
     finally:
-        executor.shutdown()
+        stop_spinning(executor, thread, (node,))
         rclpy.try_shutdown(context=context)
     for joint in scene.joints:
         result = results[joint.sequence]

@@ -29,6 +29,7 @@ from weld_localization.synthetic import PinholeRenderer, look_at_marker, qr_text
 from weld_localization.torch_pose import TorchPoseParameters, initial_torch_pose
 from weld_localization.touch_sensing_node import TouchSensingNode
 from weld_core.action_client import ThreadSafeActionClient
+from conftest import stop_spinning
 
 K = np.array([[1400.0, 0.0, 640.0], [0.0, 1400.0, 512.0], [0.0, 0.0, 1.0]])
 D = np.zeros(5)
@@ -56,9 +57,7 @@ def graph(ros_context):
 
     thread = threading.Thread(target=executor.spin, daemon=True)
     yield add, thread
-    executor.shutdown()
-    for node in nodes:
-        node.destroy_node()
+    stop_spinning(executor, thread, nodes)
 
 
 class FakeCamera(Node):

@@ -32,7 +32,7 @@ from rosgraph_msgs.msg import Clock
 from weld_interfaces.action import MoveLinear, TouchSense
 from weld_interfaces.srv import Localize
 
-from conftest import REPO_ROOT, child_env
+from conftest import REPO_ROOT, child_env, stop_spinning
 from weld_bringup.supervisor import Supervisor
 from weld_core.conversions import (msg_to_pose, pose_to_msg, pose_to_stamped,
                                    seconds_to_stamp)
@@ -156,7 +156,7 @@ def cell(request, tmp_path, ros_domain_id):
             supervisor.wait_until_ready(timeout_s=90)
             yield scene, node
     finally:
-        executor.shutdown()
+        stop_spinning(executor, thread, executor.get_nodes())
         rclpy.try_shutdown(context=context)
 
 

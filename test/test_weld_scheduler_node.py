@@ -17,6 +17,7 @@ from weld_core.groove import VGroove
 from weld_core.qos import LATCHED_QOS
 from weld_scheduler.conversions import features_from_groove, groove_from_features, msg_to_pass
 from weld_scheduler.multipass_planner_node import MultipassPlannerNode
+from conftest import stop_spinning
 
 JOINT_1 = VGroove(15.28, 87.60, 2.09, 1.80, 300.0)
 
@@ -33,10 +34,7 @@ def graph(ros_context):
     try:
         yield rclpy_node, client_node
     finally:
-        executor.shutdown()
-        rclpy_node.destroy_node()
-        client_node.destroy_node()
-        thread.join(timeout=5)
+        stop_spinning(executor, thread, (rclpy_node, client_node))
 
 
 def _call(client_node, request, timeout_s=20.0):

@@ -103,7 +103,8 @@ def gather_live(graph: GraphSpec, duration_s: float = 3.0, discovery_s: float = 
     Args:
         graph: The graph description (after overrides).
         duration_s: Measurement window, wall-clock s.
-        discovery_s: Longest wait for the graph's nodes to appear, s.
+        discovery_s: Longest wait for the graph's nodes to appear, and again for
+            the probe's subscriptions to match their publishers, s.
         table: Rate-table entries (override the derived expectations).
 
     Returns:
@@ -136,6 +137,7 @@ def gather_live(graph: GraphSpec, duration_s: float = 3.0, discovery_s: float = 
         expectations = dr.expected_topics(graph, merged, table)
         bridge_state = _bridge_state_topic(graph)
         counts: dict[str, int] = {}
+        subscriptions = []
         types = dict(node.get_topic_names_and_types())
         topics = {e.topic for e in expectations}
         if bridge_state:
@@ -154,12 +156,17 @@ def gather_live(graph: GraphSpec, duration_s: float = 3.0, discovery_s: float = 
                     counts[topic] += 1
                     if topic == bridge_state:
                         facts.rsi_samples.append(_rsi_sample(message))
-            node.create_subscription(message_type, topic, on_message,
-                                     matching_qos(node, topic, depth=1000))
-        # A moment for the subscriptions to match (and latched messages to
-        # arrive, which count); then the window, timed on both clocks.
+            subscriptions.append((topic, node.create_subscription(
+                message_type, topic, on_message, matching_qos(node, topic, depth=1000))))
+        # Until every subscription has matched the publishers the graph shows
+        # (on a loaded machine that can take seconds; latched messages arrive
+        # then, and count), at most the discovery time; then the window, timed
+        # on both clocks.
         measuring = [True]
-        executor.spin_once(timeout_sec=0.5)
+        _spin_until(executor, lambda: all(
+            subscription.get_publisher_count() >= node.count_publishers(topic)
+            for topic, subscription in subscriptions), discovery_s)
+        executor.spin_once(timeout_sec=0.1)
         latched = dict(counts)
         for topic in counts:
             counts[topic] = 0
@@ -326,7 +333,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument('--duration', type=float, default=3.0,
                    help='seconds of topic measurement (default 3)')
     p.add_argument('--discovery', type=float, default=5.0,
-                   help='longest wait for the graph\'s nodes to appear, s (default 5)')
+                   help='longest wait for the graph\'s nodes to appear, and for the '
+                        'probe\'s subscriptions to match their publishers, s (default 5)')
     p.add_argument('--rates', metavar='FILE',
                    help='YAML table of expected rates, e.g. for device drivers outside the '
                         'graph: "rates: {/camera/image_raw: 10.0, /robot_description: latched}"')
