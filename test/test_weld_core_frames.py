@@ -4,12 +4,12 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import assume, given, settings, strategies as st
 
 from weld_core.errors import GeometryError
 from weld_core.frames import (Pose, homogeneous, invert_homogeneous, kuka_abc_to_matrix,
                               matrix_to_kuka_abc, matrix_to_quaternion, quaternion_to_matrix,
-                              rotation_angle_deg)
+                              rotation_angle_deg, slerp_quaternion)
 
 angles = st.floats(min_value=-179.999, max_value=180.0, allow_nan=False)
 b_angles = st.floats(min_value=-89.9, max_value=89.9, allow_nan=False)
@@ -94,6 +94,29 @@ def test_pose_kuka_round_trip(x, y, z, a, b, c):
     np.testing.assert_allclose(got[:3], (x, y, z), atol=1e-9)
     for want, value in zip((a, b, c), got[3:]):
         assert abs(wrap_deg(value - want)) < 1e-9
+
+
+@given(unit_quaternions, unit_quaternions, st.floats(min_value=0.0, max_value=1.0),
+       st.booleans(), st.booleans())
+@settings(max_examples=300, deadline=None)
+def test_slerp_matches_scipy_on_the_shorter_arc(q0, q1, fraction, flip, near):
+    from scipy.spatial.transform import Rotation, Slerp
+
+    q0 = np.array(q0) / np.linalg.norm(q0)
+    q1 = np.array(q1) / np.linalg.norm(q1)
+    if near:        # the nearly-equal branch: a thousandth of a degree apart
+        q1 = (Rotation.from_quat(q0) * Rotation.from_rotvec(q1[:3] * 1e-5)).as_quat()
+    # 180 deg apart the shortest path is not unique (scipy may turn either way)
+    assume(abs(float(q0 @ q1)) > 1e-3)
+    if flip:        # the same rotation as -q: still the shorter arc
+        q1 = -q1
+    want = Slerp([0.0, 1.0], Rotation.from_quat([q0, q1]))([fraction])[0]
+    got = slerp_quaternion(q0, q1, fraction)
+    assert np.linalg.norm(got) == pytest.approx(1.0, abs=1e-12)
+    assert np.degrees((want.inv() * Rotation.from_quat(got)).magnitude()) < 1e-7
+    for end, q in ((0.0, q0), (1.0, q1)):     # the ends are the two orientations
+        at_end = Rotation.from_quat(slerp_quaternion(q0, q1, end))
+        assert np.degrees((Rotation.from_quat(q).inv() * at_end).magnitude()) < 1e-7
 
 
 def test_chain_and_errors():

@@ -272,6 +272,38 @@ class Pose:
         return rotation_angle_deg(self.rotation.T @ other.rotation)
 
 
+def slerp_quaternion(q0_xyzw: np.ndarray, q1_xyzw: np.ndarray, fraction: float) -> np.ndarray:
+    """Spherical linear interpolation between two unit quaternions, on the shorter arc.
+
+    The closed form of scipy's ``Slerp`` for one pair at one fraction: building a
+    ``Slerp`` costs ~0.1 ms, paid once per profile on the profilers' pose lookups.
+
+    Args:
+        q0_xyzw: Orientation at fraction 0, unit quaternion ``(x, y, z, w)``.
+        q1_xyzw: Orientation at fraction 1, unit quaternion ``(x, y, z, w)``.
+        fraction: Where between them, 0..1.
+
+    Returns:
+        The unit quaternion ``(x, y, z, w)`` at ``fraction``.
+    """
+    a = q0_xyzw.tolist()
+    b = q1_xyzw.tolist()
+    dot = a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3]
+    if dot < 0.0:                       # q and -q are one rotation: take the shorter arc
+        b = [-v for v in b]
+        dot = -dot
+    if dot > 1.0 - 1e-9:                # nearly equal (< 0.005 deg): linear, normalised
+        w0, w1 = 1.0 - fraction, fraction
+    else:
+        theta = math.acos(dot)
+        sin_theta = math.sin(theta)
+        w0 = math.sin((1.0 - fraction) * theta) / sin_theta
+        w1 = math.sin(fraction * theta) / sin_theta
+    q = [w0 * u + w1 * v for u, v in zip(a, b)]
+    norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    return np.array([v / norm for v in q])
+
+
 def kuka_abc_to_quaternion(a_deg: float, b_deg: float, c_deg: float) -> tuple[float, float, float, float]:
     """Quaternion of KUKA angles in closed form, ``qz(A) * qy(B) * qx(C)``, with w >= 0.
 

@@ -10,10 +10,8 @@ from __future__ import annotations
 import bisect
 import math
 
-from scipy.spatial.transform import Rotation, Slerp
-
 from weld_core.errors import WeldError
-from weld_core.frames import Pose
+from weld_core.frames import Pose, slerp_quaternion
 
 
 class PoseInterpolationError(WeldError, ValueError):
@@ -108,5 +106,5 @@ class PoseBuffer:
         if t1 - t0 < 1e-12:
             return p1
         f = (stamp_s - t0) / (t1 - t0)
-        slerp = Slerp([0.0, 1.0], Rotation.from_quat([p0.quaternion_xyzw, p1.quaternion_xyzw]))
-        return Pose((1.0 - f) * p0.position_mm + f * p1.position_mm, slerp([f]).as_quat()[0])
+        return Pose((1.0 - f) * p0.position_mm + f * p1.position_mm,
+                    slerp_quaternion(p0.quaternion_xyzw, p1.quaternion_xyzw, f))

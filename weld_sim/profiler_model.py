@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from weld_core.frames import Pose
+from weld_sim.profiler_kernel import blocked_sight_lines, first_hits_into, warm_up
 from weld_sim.scene import Scene
 from weld_sim.workpiece import DepositGrid, cross_section_segments
 
@@ -101,10 +102,6 @@ class Profile:
         return np.isfinite(self.x_mm) & np.isfinite(self.z_mm)
 
 
-def _cross2(ax, az, bx, bz):
-    return ax * bz - az * bx
-
-
 def _clip_to_length(points_s: np.ndarray, length_mm: float) -> np.ndarray:
     """Clip 3D segments (S, 2, 3) to y in [0, length]; drop those outside."""
     a, b = points_s[:, 0], points_s[:, 1]
@@ -136,6 +133,12 @@ class ProfilerModel:
         self.spec = spec or ProfilerSpec()
         self._slopes = self.spec.ray_slopes
         self._seam_inv = {j.sequence: j.seam_pose.inverse().to_matrix() for j in scene.joints}
+        self._corners = {}        # of each joint's bounding box in {S}, mm (8, 3)
+        for joint in scene.joints:
+            lo, hi = joint.bounds_in_seam_mm()
+            self._corners[joint.sequence] = np.array(
+                [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+        warm_up()
 
     def true_hits(self, sensor_pose: Pose,
                   deposits: dict[int, DepositGrid] | None = None) -> Profile:
@@ -154,35 +157,16 @@ class ProfilerModel:
         n = s.size
         best_t = np.full(n, np.inf)
         cos_inc = np.zeros(n)
-        joint_of = np.zeros(n, dtype=int)
+        joint_of = np.zeros(n, dtype=np.int64)
         b_h_sc = sensor_pose.to_matrix()
         for joint in self.scene.joints:
             s_h_sc = self._seam_inv[joint.sequence] @ b_h_sc
             segs2 = self._cut(joint, s_h_sc, deposits)
             if segs2 is None:
                 continue
-            px, pz = segs2[:, 0, 0], segs2[:, 0, 1]
-            ex, ez = segs2[:, 1, 0] - px, segs2[:, 1, 1] - pz
-            # ray (s t, apex + t) meets P + u E
-            denom = s[:, None] * ez[None] - ex[None]
-            with np.errstate(divide='ignore', invalid='ignore'):
-                u = (px[None] - s[:, None] * (pz[None] - apex)) / denom
-                t = pz[None] - apex + u * ez[None]
-            ok = (u >= 0.0) & (u <= 1.0) & (t > 0.0) & np.isfinite(t)
-            t = np.where(ok, t, np.inf)
-            k = np.argmin(t, axis=1)
-            tk = t[np.arange(n), k]
-            closer = tk < best_t
-            if not np.any(closer):
-                continue
-            best_t = np.where(closer, tk, best_t)
-            # incidence: angle between the ray and the hit segment's normal
-            seg_len = np.hypot(ex[k], ez[k])
-            nx, nz = -ez[k] / seg_len, ex[k] / seg_len
-            dlen = np.hypot(s, 1.0)
-            cos = np.abs(nx * s + nz) / dlen
-            cos_inc = np.where(closer, cos, cos_inc)
-            joint_of = np.where(closer, joint.sequence, joint_of)
+            # each ray (s t, apex + t) against the cut's segments; the nearest hit wins
+            first_hits_into(s, apex, np.ascontiguousarray(segs2.reshape(-1, 4)),
+                            joint.sequence, best_t, cos_inc, joint_of)
         # the table, a horizontal plane in base
         r, o = b_h_sc[:3, :3], b_h_sc[:3, 3]
         origin_z = o[2] + r[2, 2] * apex
@@ -205,10 +189,7 @@ class ProfilerModel:
         normal = rot[:, 1]                      # laser plane normal (sensor y) in {S}
         if abs(normal[1]) < 0.05:
             return None                          # line along the seam: not modelled
-        lo, hi = joint.bounds_in_seam_mm()
-        corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
-                            for z in (lo[2], hi[2])])
-        side = (corners - org) @ normal
+        side = (self._corners[joint.sequence] - org) @ normal
         if side.min() > 0.0 or side.max() < 0.0:
             return None
         mid_z = joint.groove.thickness_mm / 2.0
@@ -277,19 +258,10 @@ class ProfilerModel:
             cam = rot @ receiver_sc + org
             deposit = None if deposits is None else deposits.get(joint.sequence)
             segs = cross_section_segments(joint, deposit, float(np.median(pts[:, 1])))
-            # 2D (x, z) sight segments from each hit toward the receiver vs the outline
-            hx, hz = pts[:, 0], pts[:, 2]
-            dx, dz = cam[0] - hx, cam[2] - hz
-            px, pz = segs[:, 0, 0], segs[:, 0, 1]
-            ex, ez = segs[:, 1, 0] - px, segs[:, 1, 1] - pz
-            denom = _cross2(dx[:, None], dz[:, None], ex[None], ez[None])
-            wx, wz = px[None] - hx[:, None], pz[None] - hz[:, None]
-            with np.errstate(divide='ignore', invalid='ignore'):
-                lam = _cross2(wx, wz, ex[None], ez[None]) / denom      # along the sight line
-                mu = _cross2(wx, wz, dx[:, None], dz[:, None]) / denom  # along the segment
-            # start a little off the surface so the hit's own segment does not count
-            eps = 0.05 / np.maximum(np.hypot(dx, dz), 1e-9)
-            blocked = (lam > eps[:, None]) & (lam <= 1.0) & (mu >= 0.0) & (mu <= 1.0)
-            idx = np.flatnonzero(mine)
-            visible[idx[np.any(blocked, axis=1)]] = False
+            # 2D (x, z) sight lines from each hit toward the receiver vs the outline
+            blocked = blocked_sight_lines(np.ascontiguousarray(pts[:, 0]),
+                                          np.ascontiguousarray(pts[:, 2]), float(cam[0]),
+                                          float(cam[2]),
+                                          np.ascontiguousarray(segs.reshape(-1, 4)))
+            visible[np.flatnonzero(mine)[blocked]] = False
         return visible

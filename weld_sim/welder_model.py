@@ -122,6 +122,11 @@ class WelderModel:
         self.wire_tip_offset_mm = np.asarray(wire_tip_offset_mm, dtype=float)
         self.deposits = {j.sequence: DepositGrid.for_joint(j) for j in scene.joints}
         self._seam_inv = {j.sequence: j.seam_pose.inverse().to_matrix() for j in scene.joints}
+        # each joint's solid lies in its box in {S} (its cap room included): a wire
+        # outside the box, by more than the tolerance, touches nothing of that joint
+        margin = self.spec.touch_tolerance_mm
+        self._boxes = {j.sequence: (j.bounds_in_seam_mm()[0] - margin,
+                                    j.bounds_in_seam_mm()[1] + margin) for j in scene.joints}
         self._last_tip: np.ndarray | None = None
 
     # --- geometry ------------------------------------------------------------------
@@ -144,6 +149,9 @@ class WelderModel:
         pts = self.wire_points_base_mm(tcp_pose)
         for joint in self.scene.joints:
             local = self._to_seam(joint.sequence, pts)
+            lo, hi = self._boxes[joint.sequence]
+            if not np.any(np.all((local >= lo) & (local <= hi), axis=1)):
+                continue
             if np.any(inside_solid(joint, self.deposits[joint.sequence], local,
                                    self.spec.touch_tolerance_mm)):
                 return True
