@@ -136,3 +136,42 @@ def test_a_scan_across_joints_in_line_measures_the_one_at_the_anchor():
     assert on_1.start_detected and not on_1.end_detected
     start_in_1 = joint_1.seam_pose.inverse().transform_points(on_1.start_point_mm)[0]
     assert start_in_1[1] == pytest.approx(0.0, abs=1.0)
+
+
+def test_start_and_end_blobs_of_a_partial_root_pass_do_not_cut_the_specimen_short():
+    # A 60 mm root pass with a standing arc of 3 s where it struck and 3 s where it
+    # stopped (fast mode's wall latency times its speed-up, or a tack weld's size):
+    # two short filled stretches 60 mm apart inside one joint. Read as one gap, they
+    # split the joint and a scan anchored at its start measured only its first 4 mm.
+    from weld_sim.welder_model import WelderModel
+
+    joint = SCENE.joint(1)
+    welder = WelderModel(SCENE)
+    torch_down = Pose.from_kuka(0.0, 0.0, 0.0, 90.0, 90.0, 0.0)
+    wire_feed_mm_s, step_s = 41.66, 0.04             # the paper's root pass
+
+    def weld(y_mm: float, seconds: float) -> None:
+        # the wire tip 1 mm above the root line at y
+        tcp = (joint.seam_pose @ Pose(np.array([0.0, y_mm, 1.0])) @ torch_down
+               @ Pose(-welder.wire_tip_offset_mm))
+        for _ in range(round(seconds / step_s)):
+            welder.deposit_step(tcp, wire_feed_mm_s, step_s)
+
+    weld(5.0, 3.0)                                   # the standing arc at the strike
+    for y in np.arange(5.0, 65.0, 2.0 * step_s):     # 2 mm/s
+        weld(float(y), step_s)
+    weld(65.0, 3.0)                                  # and where the move ended
+    model = ProfilerModel(SCENE)
+    frame = joint.seam_pose @ Pose(np.array([0.0, -15.0, 0.0]))
+    lead = laser_lead_mm(TCP_IN_SEAM, HAND_LASER)
+    rng = np.random.default_rng(7)
+    tags = []
+    for y in np.arange(0.0, 331.0, 0.5):
+        tcp = frame @ Pose(np.array([0.0, y - lead, 0.0])) @ TCP_IN_SEAM
+        prof = model.render(tcp @ HAND_LASER, welder.deposits, rng=rng)
+        s_in_ref = frame.inverse() @ tcp @ HAND_LASER
+        f = extract_profile_features(*cross_section_profile(prof.x_mm, prof.z_mm, s_in_ref))
+        tags.append(tag_profile(0.0, f, tcp, HAND_LASER, 280.0, 1, frame))
+    result = evaluate_scan(tags, frame, HAND_LASER, anchor_y_mm=20.0)
+    assert result.start_detected and result.end_detected
+    assert result.length_mm == pytest.approx(joint.groove.length_mm, abs=1.0)

@@ -244,9 +244,11 @@ def _edges(bevel_mm: np.ndarray, plateau_mm: float, step_mm: float,
     an oblique laser plane at an end face (which see the table through the
     gap, or lose part of a wall) are thus not counted as full ones. Where the
     scan crosses several specimens (joints laid in line), the full profiles
-    fall into runs split where stepped-down profiles span ``min_split_mm``; the
-    specimen is the run nearest ``anchor_y_mm`` (positions ``y_mm``, sorted;
-    default: the profile index).
+    fall into runs split where one unbroken stretch of stepped-down profiles
+    spans ``min_split_mm`` (the gap between two specimens); the specimen is the
+    run nearest ``anchor_y_mm`` (positions ``y_mm``, sorted; default: the
+    profile index). Short filled stretches inside one joint (a tack weld, a
+    pass's start and end blobs) do not split it, however far apart.
     """
     if plateau_mm <= step_mm or bevel_mm.size < 2:
         return None, None
@@ -262,13 +264,17 @@ def _edges(bevel_mm: np.ndarray, plateau_mm: float, step_mm: float,
     full = np.flatnonzero(on)
     low = f < plateau_mm - step_mm
     y = np.arange(bevel_mm.size, dtype=float) if y_mm is None else np.asarray(y_mm, float)
-    # two specimens where, between consecutive full profiles, stepped-down profiles
-    # span at least min_split_mm: lost profiles (none seen) or a short stretch of
-    # spattered ones inside one specimen must not split it
+    # two specimens where, between consecutive full profiles, one unbroken stretch of
+    # stepped-down profiles spans at least min_split_mm: lost profiles (none seen) or
+    # short stretches of filled or spattered ones inside one specimen (two blobs 60 mm
+    # apart read as one 60 mm gap cut a joint to its first 4 mm) must not split it
     breaks = []
     for n, (a, b) in enumerate(zip(full[:-1], full[1:])):
         lows = np.flatnonzero(low[a + 1:b]) + a + 1
-        if lows.size and y[lows[-1]] - y[lows[0]] >= min_split_mm:
+        if lows.size == 0:
+            continue
+        stretches = np.split(lows, np.flatnonzero(np.diff(lows) > 1) + 1)
+        if max(y[r[-1]] - y[r[0]] for r in stretches) >= min_split_mm:
             breaks.append(n)
     runs = np.split(full, np.asarray(breaks, dtype=int) + 1)
     run = min(runs, key=lambda r: max(y[r[0]] - anchor_y_mm, anchor_y_mm - y[r[-1]], 0.0))
