@@ -138,7 +138,31 @@ class ProfilerModel:
             lo, hi = joint.bounds_in_seam_mm()
             self._corners[joint.sequence] = np.array(
                 [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+        self._outlines: dict[tuple, tuple[DepositGrid | None, np.ndarray]] = {}
         warm_up()
+
+    def _outline(self, joint, deposit: DepositGrid | None, y_mm: float) -> np.ndarray:
+        """:func:`cross_section_segments` of a joint at ``y_mm``, cached.
+
+        The outline changes along the seam only with a taper or from one deposit
+        bin (1 mm) to the next, and in time only with the deposit's revision: a
+        scan's 5 profiles per bin, each outlined twice (cut and sight lines), share
+        one computation (~0.2 ms each with a bead).
+        """
+        g = joint.groove
+        y = min(max(y_mm, 0.0), g.length_mm)
+        filled = deposit is not None and not deposit.is_empty()
+        key = (joint.sequence, y if g.root_gap_end_mm is not None else None,
+               (id(deposit), deposit.revision, int(deposit.y_index(y))) if filled else None)
+        cached = self._outlines.get(key)
+        if cached is not None and cached[0] is (deposit if filled else None):
+            return cached[1]
+        if len(self._outlines) > 512:
+            self._outlines.clear()
+        segments = cross_section_segments(joint, deposit, y)
+        segments.setflags(write=False)
+        self._outlines[key] = (deposit if filled else None, segments)
+        return segments
 
     def true_hits(self, sensor_pose: Pose,
                   deposits: dict[int, DepositGrid] | None = None) -> Profile:
@@ -195,7 +219,7 @@ class ProfilerModel:
         mid_z = joint.groove.thickness_mm / 2.0
         y0 = org[1] - (normal[0] * (0.0 - org[0]) + normal[2] * (mid_z - org[2])) / normal[1]
         deposit = None if deposits is None else deposits.get(joint.sequence)
-        segs = cross_section_segments(joint, deposit, y0)          # (S, 2, 2): x, z in {S}
+        segs = self._outline(joint, deposit, y0)                    # (S, 2, 2): x, z in {S}
         x, z = segs[..., 0], segs[..., 1]
         y = org[1] - (normal[0] * (x - org[0]) + normal[2] * (z - org[2])) / normal[1]
         pts = _clip_to_length(np.stack([x, y, z], axis=-1), joint.groove.length_mm)
@@ -257,7 +281,7 @@ class ProfilerModel:
             pts = pts_sc @ rot.T + org
             cam = rot @ receiver_sc + org
             deposit = None if deposits is None else deposits.get(joint.sequence)
-            segs = cross_section_segments(joint, deposit, float(np.median(pts[:, 1])))
+            segs = self._outline(joint, deposit, float(np.median(pts[:, 1])))
             # 2D (x, z) sight lines from each hit toward the receiver vs the outline
             blocked = blocked_sight_lines(np.ascontiguousarray(pts[:, 0]),
                                           np.ascontiguousarray(pts[:, 2]), float(cam[0]),
