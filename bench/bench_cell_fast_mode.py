@@ -1,6 +1,7 @@
 """Fast mode of the whole simulated cell: sim time over wall time while it welds and scans (JSON).
 
-    .venv/bin/python bench/bench_cell_fast_mode.py [--robot-rt-priority 50] [--weld-mm 300] [-p NODE.PARAM:=VALUE]
+    .venv/bin/python bench/bench_cell_fast_mode.py [--robot-rt-priority 50] [--weld-mm 300] [--cell-only]
+        [-p NODE.PARAM:=VALUE]
 
 ``config/graphs/sim.yaml`` as the main job brings it up (each node its own
 process, the sensors in lockstep with sim time on ``/sim/pace``), without the
@@ -14,6 +15,11 @@ this process then runs what a job does between two re-scans:
   cycle deposits metal in sim_welder, which takes every true pose;
 * scan: the measuring scan of the whole joint (sim_profiler renders 25
   profiles per sim second, laser_profiler extracts each one).
+
+``--cell-only`` measures the simulated cell itself (weld_sim's nodes) with the
+RSI bridge as its only client: laser_profiler is left out, and the scan phase
+is the same motion (the approach, both legs at 5 mm/s) with the profile
+transfer on, every profile rendered and published with no consumer.
 
 Per phase: sim time over wall time between the first and the last of
 sim_robot's 5 Hz ``/sim/rsi_status`` messages inside the phase (this process
@@ -92,6 +98,8 @@ def main() -> None:
                         help='length of the root pass welded, mm (the joint is 300)')
     parser.add_argument('--cap', type=float, default=0.0,
                         help="sim_robot's max_real_time_factor (0: none)")
+    parser.add_argument('--cell-only', action='store_true',
+                        help='the simulated cell and the RSI bridge only (no laser_profiler)')
     parser.add_argument('-p', '--param', action='append', default=[], metavar='NODE.PARAM:=VALUE',
                         help='parameter override of the graph (repeatable; VALUE is YAML)')
     args = parser.parse_args()
@@ -116,7 +124,11 @@ def main() -> None:
     from weld_core.frames import Pose
     from weld_core.qos import LATCHED_QOS
     from weld_interfaces.action import MoveLinear, ScanSeam
+    from std_srvs.srv import SetBool
+
     from weld_interfaces.srv import SetArc
+    from weld_laser.laser_profiler_node import laser_lead_mm
+    from weld_sim.calibration import CellCalibration
     from weld_scheduler.planner import plan_schedule
     from weld_scheduler.wps import load_procedure
     from weld_sim.scene import load_scene
@@ -147,6 +159,7 @@ def main() -> None:
     move = ThreadSafeActionClient(node, MoveLinear, '/rsi/move_linear')
     scan = ThreadSafeActionClient(node, ScanSeam, '/laser/scan_seam')
     arc = node.create_client(SetArc, '/welder/set_arc')
+    transfer = node.create_client(SetBool, '/scancontrol/profile_transfer')
 
     def move_to(target: Pose, speed_mm_s: float, weave_mm: float = 0.0, weave_hz: float = 0.0):
         goal = MoveLinear.Goal(target=pose_to_stamped(target, 'base', node.get_clock().now().to_msg()),
@@ -173,14 +186,18 @@ def main() -> None:
     wall_total = time.monotonic()
     try:
         with tempfile.TemporaryDirectory() as tmp:
-            supervisor = Supervisor(GRAPH, overrides=overrides, skip=JOB_NODES,
+            skip = JOB_NODES + (('laser_profiler',) if args.cell_only else ())
+            supervisor = Supervisor(GRAPH, overrides=overrides, skip=skip,
                                     log_dir=Path(tmp) / 'logs', output=None, env=child_env())
             with supervisor:
                 supervisor.wait_until_ready(
                     topics=['/clock', '/rsi/tcp_pose', '/scancontrol_pointcloud'],
                     services=['/welder/set_arc', '/scancontrol/profile_transfer'],
-                    actions=['/rsi/move_linear', '/laser/scan_seam'], timeout_s=180)
-                assert move.wait_for_server(timeout_sec=30) and scan.wait_for_server(timeout_sec=30)
+                    actions=['/rsi/move_linear'] + ([] if args.cell_only
+                                                    else ['/laser/scan_seam']),
+                    timeout_s=180)
+                assert move.wait_for_server(timeout_sec=30)
+                assert args.cell_only or scan.wait_for_server(timeout_sec=30)
                 pids = dict(supervisor.pids)
                 for child in children(pids['rsi_bridge']):
                     pids['rsi_bridge loop'] = child
@@ -220,7 +237,23 @@ def main() -> None:
                             f'profiles, length {result.features.length * 1e3:.2f} mm '
                             f'(true {joint.groove.length_mm:g}); {result.message}')
 
-                phase('scan', measuring_scan)
+                def streaming_scan() -> str:
+                    # laser_profiler's motion for the same goal, its default TCP in the seam
+                    tcp_in_seam = Pose.from_kuka(0.0, 0.0, 30.0, 90.0, 80.0, 0.0)
+                    lead = laser_lead_mm(tcp_in_seam, CellCalibration().hand_laser)
+                    length = joint.groove.length_mm + 40.0
+                    first, last = (scan_frame @ Pose(np.array([0.0, y - lead, 0.0])) @ tcp_in_seam
+                                   for y in (0.0, length))
+                    move_to(first, 20.0)
+                    for on in (True, False):
+                        if not _wait(transfer.call_async(SetBool.Request(data=on)), 30).success:
+                            raise RuntimeError('profile transfer switch refused')
+                        if on:
+                            move_to(last, 5.0)
+                            move_to(first, 5.0)
+                    return f'profile transfer on over both legs of {length:g} mm, no consumer'
+
+                phase('scan', streaming_scan if args.cell_only else measuring_scan)
     finally:
         executor.shutdown()
         rclpy.try_shutdown(context=context)
@@ -229,6 +262,7 @@ def main() -> None:
         'machine': f'{platform.node()} {os.cpu_count()} cpu {platform.machine()}',
         'load_average_1min': round(os.getloadavg()[0], 2),
         'robot_rt_priority': args.robot_rt_priority, 'cap': args.cap, 'params': extra,
+        'nodes': 'cell only (no laser_profiler)' if args.cell_only else 'cell and laser_profiler',
         'root_pass': {'travel_speed_mm_s': root.travel_speed_mm_s,
                       'weave_mm': root.weave_width_mm, 'weave_hz': root.weave_frequency_hz,
                       'welded_mm': round((fraction - run_in) * joint.groove.length_mm, 1)},

@@ -116,8 +116,12 @@ def test_nodes_in_process_fast_mode(ros_context):
     client = Client(ros_context)
     spinner = Spinner(ros_context, [bridge, sim, client])
     try:
+        # a state from before the link settles may say not connected (the fast-mode
+        # controller holds its first datagram until the sensor answers): wait for one
+        # that says connected
         deadline = time.monotonic() + 10
-        while (client.truth is None or client.state is None) and time.monotonic() < deadline:
+        while (client.truth is None or client.state is None or not client.state.connected) \
+                and time.monotonic() < deadline:
             time.sleep(0.05)
         assert client.state is not None and client.state.connected
 
