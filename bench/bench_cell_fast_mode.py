@@ -198,6 +198,10 @@ def main() -> None:
                     timeout_s=180)
                 assert move.wait_for_server(timeout_sec=30)
                 assert args.cell_only or scan.wait_for_server(timeout_sec=30)
+                # a request sent before the client matched the server is lost (it did
+                # once: set_arc unanswered for 30 s)
+                assert arc.wait_for_service(timeout_sec=30)
+                assert transfer.wait_for_service(timeout_sec=30)
                 pids = dict(supervisor.pids)
                 for child in children(pids['rsi_bridge']):
                     pids['rsi_bridge loop'] = child
