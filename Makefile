@@ -56,8 +56,10 @@ $(STAMPS)/package: $(STAMPS)/requirements $(PACKAGE_SOURCES)
 # The laser extraction is a numba kernel cached in weld_laser/__pycache__: compile
 # it here, once, so that no node pays the compile (minutes on a loaded 2-core
 # machine) at its start. A changed kernel recompiles here (or at its first use).
-$(STAMPS)/kernels: $(STAMPS)/package weld_laser/profile_kernel.py weld_laser/profile_features.py
+$(STAMPS)/kernels: $(STAMPS)/package weld_laser/profile_kernel.py weld_laser/profile_features.py \
+                   weld_sim/profiler_kernel.py
 	$(PY) -c "from weld_laser.profile_features import warm_up; warm_up()"
+	$(PY) -c "from weld_sim.profiler_kernel import warm_up; warm_up()"
 	@touch $@
 
 # A ROS-style colcon build of both packages into build/ install/ log/ (for
