@@ -125,8 +125,9 @@ class WelderModel:
         # each joint's solid lies in its box in {S} (its cap room included): a wire
         # outside the box, by more than the tolerance, touches nothing of that joint
         margin = self.spec.touch_tolerance_mm
-        self._boxes = {j.sequence: (j.bounds_in_seam_mm()[0] - margin,
-                                    j.bounds_in_seam_mm()[1] + margin) for j in scene.joints}
+        self._boxes = {j.sequence: tuple(corner + sign * margin for corner, sign
+                                         in zip(j.bounds_in_seam_mm(), (-1.0, 1.0)))
+                       for j in scene.joints}
         self._last_tip: np.ndarray | None = None
 
     # --- geometry ------------------------------------------------------------------
