@@ -121,3 +121,5 @@ def warm_up() -> None:
     first_hits_into(slopes, -100.0, segments, 1, np.full(4, np.inf), np.zeros(4),
                     np.zeros(4, dtype=np.int64))
     blocked_sight_lines(np.zeros(2), np.zeros(2), 0.0, 1.0, segments)
+    segments.setflags(write=False)      # the model's cached outlines are read-only
+    blocked_sight_lines(np.zeros(2), np.zeros(2), 0.0, 1.0, segments)
