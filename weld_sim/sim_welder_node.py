@@ -10,7 +10,8 @@ at); ``/sim/deposits`` (the deposit grids, latched, when they change: at most
 which the profiler renders; and ``/sim/ground_truth`` (JSON, latched: scene
 truth and fill, for tests and benchmarks). Serves ``/welder/set_arc``
 (SetArc): arc on only with the wire at the work and sane parameters, else
-success=false with the reason.
+success=false with the reason; on sim time the wire is judged at a true pose
+as new as the welder's clock (the poses queued behind it are taken first).
 
 While the arc is on, each true-pose update deposits the metal melted since the
 previous one (time from the pose stamps, i.e. sim time), so the bead follows
@@ -25,10 +26,12 @@ machine.
 from __future__ import annotations
 
 from geometry_msgs.msg import PoseStamped
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_msgs.msg import String
 
+from weld_core.async_wait import wait_until
 from weld_core.conversions import stamp_to_seconds
 from weld_core.node_runner import run_node
 from weld_core.qos import LATCHED_QOS, LOCKSTEP_QOS, STATE_QOS
@@ -43,6 +46,7 @@ from weld_sim.welder_model import PAPER_DEPOSITION_COEFFICIENT, WelderModel, Wel
 
 _MAX_STEP_S = 1.0   # poses dropped under load: the metal of the gap is spread over its path;
                     # only a gap longer than this (a stall) is cut short
+_ARC_ON_CATCH_UP_S = 1.0   # longest wall-time wait for the poses queued before an arc-on
 
 
 class SimWelderNode(Node):
@@ -87,7 +91,10 @@ class SimWelderNode(Node):
                                  LOCKSTEP_QOS)
         # every true pose, in lockstep: the deposit follows the weave, the touch is seen
         self._pace = PacePublisher(self, values['pace_lead_s'])
-        self.create_service(SetArc, '/welder/set_arc', self._on_set_arc)
+        # its own group: while an arc-on waits (a coroutine holds its group), the pose
+        # callbacks it waits for run in the default one
+        self.create_service(SetArc, '/welder/set_arc', self._on_set_arc,
+                            callback_group=MutuallyExclusiveCallbackGroup())
         self._state_timer = self.create_timer(1.0 / values['state_rate_hz'], self._publish_state)
         self._wall_clock = Clock(clock_type=ClockType.STEADY_TIME)
         self._deposit_timer = self.create_timer(1.0 / values['deposit_rate_hz'],
@@ -137,7 +144,18 @@ class SimWelderNode(Node):
         self._last_t = t
         self._pace.processed(t)
 
-    def _on_set_arc(self, request: SetArc.Request, response: SetArc.Response):
+    def _caught_up_with_clock(self) -> bool:
+        """Whether the last true pose processed is as new as the node's sim-time clock."""
+        return self._pose_stamp is not None and (
+            stamp_to_seconds(self._pose_stamp) >= self.get_clock().now().nanoseconds * 1e-9)
+
+    async def _on_set_arc(self, request: SetArc.Request, response: SetArc.Response):
+        if request.arc_on and self.get_clock().ros_time_is_active:
+            # judged at the torch's pose now: the welder may run up to its pacing lead
+            # behind the controller, and right after the approach move the last pose
+            # it processed was still above the start (an arc-on refused at 9.1 mm of
+            # 8 with a 1 s lead); the poses queued up to its clock are taken first
+            await wait_until(self, self._caught_up_with_clock, _ARC_ON_CATCH_UP_S)
         if not request.arc_on:
             self._arc = SetArc.Request()
             self._publish_state()
