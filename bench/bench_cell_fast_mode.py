@@ -127,7 +127,7 @@ def main() -> None:
     from std_srvs.srv import SetBool
 
     from weld_interfaces.srv import SetArc
-    from weld_laser.laser_profiler_node import laser_lead_mm
+    from weld_laser.laser_profiler_node import DEFAULT_TCP_IN_SEAM, laser_lead_mm
     from weld_sim.calibration import CellCalibration
     from weld_scheduler.planner import plan_schedule
     from weld_scheduler.wps import load_procedure
@@ -242,8 +242,9 @@ def main() -> None:
                             f'(true {joint.groove.length_mm:g}); {result.message}')
 
                 def streaming_scan() -> str:
-                    # laser_profiler's motion for the same goal, its default TCP in the seam
-                    tcp_in_seam = Pose.from_kuka(0.0, 0.0, 30.0, 90.0, 80.0, 0.0)
+                    # laser_profiler's motion for the same goal with its default TCP in the
+                    # seam (through the true mount, not its nominal one: mm apart)
+                    tcp_in_seam = Pose.from_kuka(*DEFAULT_TCP_IN_SEAM)
                     lead = laser_lead_mm(tcp_in_seam, CellCalibration().hand_laser)
                     length = joint.groove.length_mm + 40.0
                     first, last = (scan_frame @ Pose(np.array([0.0, y - lead, 0.0])) @ tcp_in_seam

@@ -160,12 +160,12 @@ def gather_live(graph: GraphSpec, duration_s: float = 3.0, discovery_s: float = 
                 message_type, topic, on_message, matching_qos(node, topic, depth=1000))))
         # Until every subscription has matched the publishers the graph shows
         # (on a loaded machine that can take seconds; latched messages arrive
-        # then, and count), at most the discovery time; then the window, timed
-        # on both clocks.
+        # then, and count), at most the discovery time but never less than the
+        # fixed 0.5 s this wait was before; then the window, timed on both clocks.
         measuring = [True]
         _spin_until(executor, lambda: all(
             subscription.get_publisher_count() >= node.count_publishers(topic)
-            for topic, subscription in subscriptions), discovery_s)
+            for topic, subscription in subscriptions), max(discovery_s, 0.5))
         executor.spin_once(timeout_sec=0.1)
         latched = dict(counts)
         for topic in counts:

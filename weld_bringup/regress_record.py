@@ -238,11 +238,11 @@ def record_seam_scan(bags_dir: Path, work: Path, say: Callable[[str], None]) -> 
 def _scan_start(origin):
     """Where laser_profiler starts a scan of ``origin`` with its default TCP pose and mount."""
     from weld_core.frames import Pose
-    from weld_laser.laser_profiler_node import laser_lead_mm
+    from weld_laser.laser_profiler_node import DEFAULT_TCP_IN_SEAM, laser_lead_mm
 
     hand_laser = yaml.safe_load((CONFIG_DIR / 'cell' / 'hand_laser.yaml').read_text())
     mount = Pose(hand_laser['translation_mm'], hand_laser['rotation_xyzw'])
-    tcp_in_seam = Pose.from_kuka(0.0, 0.0, 30.0, 90.0, 80.0, 0.0)
+    tcp_in_seam = Pose.from_kuka(*DEFAULT_TCP_IN_SEAM)
     lead = laser_lead_mm(tcp_in_seam, mount)
     return origin @ Pose([0.0, -lead, 0.0]) @ tcp_in_seam
 

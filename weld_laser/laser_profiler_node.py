@@ -59,6 +59,9 @@ from weld_laser.seam_scan import (PoseBuffer, PoseInterpolationError, SeamScanEr
                                   measured_groove, tag_profile, thin_profiles)
 
 MM = 1e-3
+#: The TCP relative to the seam line during a scan (KUKA X, Y, Z mm, A, B, C deg):
+#: the ``tcp_in_seam`` default, the paper's torch 30 mm above the seam.
+DEFAULT_TCP_IN_SEAM = (0.0, 0.0, 30.0, 90.0, 80.0, 0.0)
 
 
 class LaserProfilerNode(Node):
@@ -131,7 +134,7 @@ class LaserProfilerNode(Node):
             Param('hand_laser_quat_xyzw', [-0.5, 0.5, -0.5, 0.5],
                   'scancontrol orientation in the tcp frame, quaternion x y z w.',
                   read_only=True),
-            Param('tcp_in_seam', [0.0, 0.0, 30.0, 90.0, 80.0, 0.0],
+            Param('tcp_in_seam', list(DEFAULT_TCP_IN_SEAM),
                   'TCP pose relative to the seam line during a scan: KUKA X Y Z (mm) '
                   'A B C (deg).'),
             Param('approach_speed_mm_s', 20.0, 'Speed of the move to the scan start, mm/s.',
