@@ -18,7 +18,7 @@ from weld_rsi_bridge.controller import RsiController
 from weld_rsi_bridge.protocol import load_rsi_config, parse_datagram, rob_format
 from weld_rsi_bridge.udp_server import RsiServer
 
-from conftest import REPO_ROOT
+from conftest import REPO_ROOT, wait_for
 
 CONFIG = load_rsi_config(REPO_ROOT / 'config' / 'rsi' / 'sim' / 'RSI_EthernetConfig_relative.xml')
 FORMAT = rob_format(CONFIG)
@@ -57,6 +57,16 @@ def exchange(robot: socket.socket, server: RsiServer, data: bytes):
     return parse_datagram(robot.recvfrom(4096)[0], 'Sen')
 
 
+def settled_snapshot(server: RsiServer, ipoc: int):
+    """The controller's snapshot once the cycle ``ipoc`` is committed.
+
+    A reply from the prepared-ahead path goes out before the loop commits its
+    cycle, so a snapshot read right after the reply may still be the last one's.
+    """
+    assert wait_for(lambda: server.controller.snapshot.ipoc == ipoc, 5.0), f'cycle {ipoc} not committed'
+    return server.controller.snapshot
+
+
 def expect_silence(robot: socket.socket, seconds: float = 0.1) -> None:
     robot.settimeout(seconds)
     with pytest.raises(TimeoutError):
@@ -90,7 +100,7 @@ def test_malformed_and_truncated_are_counted_not_answered(bridge, garbage):
     assert server.malformed == 1
     reply = exchange(robot, server, rob(1004))              # the loop is alive and in step
     assert reply.ipoc == 1004
-    assert server.controller.snapshot.cycles == 2
+    assert settled_snapshot(server, 1004).cycles == 2
 
 
 def test_foreign_source_address_ignored_and_counted(bridge):
@@ -123,7 +133,7 @@ def test_burst_of_duplicate_ipocs_does_not_advance_the_path(bridge):
     controller.submit(('move', handle))
     first = exchange(robot, server, rob(1004))
     assert first.values['RKorr.X'] > 0.0
-    cycles = controller.snapshot.cycles
+    cycles = settled_snapshot(server, 1004).cycles
     for _ in range(20):                                       # the same IPOC again and again
         duplicate = exchange(robot, server, rob(1004))
         assert duplicate.ipoc == 1004
@@ -145,7 +155,7 @@ def test_shutdown_sends_the_stop_signal(bridge):
         if reply.values['Stop'] == 1.0:
             break
     assert reply.values['Stop'] == 1.0
-    assert server.controller.snapshot.stopped
+    assert settled_snapshot(server, ipoc).stopped
 
 
 def _robot_thread(robot: socket.socket, server: RsiServer, replies: list, stop: list) -> None:
