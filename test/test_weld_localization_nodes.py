@@ -14,6 +14,7 @@ from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo, Image
+from std_srvs.srv import SetBool
 from weld_interfaces.action import MoveLinear, TouchSense
 from weld_interfaces.msg import JointLocationArray, WelderState
 from weld_interfaces.srv import Localize
@@ -183,20 +184,32 @@ def surface_height_mm(point_base):
 class FakeCell(Node):
     """The RSI bridge's move_linear (instant moves) and the welder's touch input."""
 
-    def __init__(self, start, context):
+    def __init__(self, start, context, sensing_switch=True):
         super().__init__('fake_cell', context=context)
         self.pose = start
         self.moves = []
         group = ReentrantCallbackGroup()
+        self.sensing = False
+        self.sensing_switches = []
         self.state_pub = self.create_publisher(WelderState, '/welder/state', STATE_QOS)
         self.create_timer(0.02, self.publish_state, callback_group=group)
         ActionServer(self, MoveLinear, '/rsi/move_linear', self.execute, callback_group=group)
+        if sensing_switch:
+            self.create_service(SetBool, '/welder/touch_sensing', self.switch_sensing,
+                                callback_group=group)
 
     def touching(self):
         return bool(self.pose.position_mm[2] <= surface_height_mm(self.pose.position_mm))
 
     def publish_state(self):
-        self.state_pub.publish(WelderState(touching=self.touching()))
+        # the input is live only with the sensing on, as the welder's
+        self.state_pub.publish(WelderState(touching=self.sensing and self.touching()))
+
+    def switch_sensing(self, request, response):
+        self.sensing = request.data
+        self.sensing_switches.append(request.data)
+        response.success = True
+        return response
 
     def execute(self, goal_handle):
         target = msg_to_pose(goal_handle.request.target.pose)
@@ -231,3 +244,20 @@ def test_touch_sensing_ends_in_the_groove(ros_context, graph):
         lateral = np.linalg.norm((after.position_mm - before.position_mm)[:2])
         assert not (touching_before and lateral > 0.5), 'wire dragged while touching'
     assert not cell.touching()   # lifted off at the end
+    assert cell.sensing_switches == [True, False]
+
+
+def test_touch_sensing_without_the_welders_switch_fails_before_any_move(ros_context, graph):
+    add, thread = graph
+    start = initial_torch_pose(JOINT, TorchPoseParameters(standoff_mm=12.0))
+    cell = add(FakeCell(start, ros_context, sensing_switch=False))
+    add(TouchSensingNode(context=ros_context))
+    client_node = add(Node('client', context=ros_context))
+    client = ThreadSafeActionClient(client_node, TouchSense, '/touch_sensing/touch_sense')
+    thread.start()
+    assert client.wait_for_server(timeout_sec=10.0)
+    handle = wait_for(client.send_goal_async(TouchSense.Goal(start_pose=pose_to_msg(start))))
+    result = wait_for(handle.get_result_async(), 60.0).result
+    assert not result.success
+    assert '/welder/touch_sensing is not available' in result.message
+    assert cell.moves == []

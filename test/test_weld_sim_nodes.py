@@ -21,6 +21,7 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from std_msgs.msg import Header, String
+from std_srvs.srv import SetBool
 
 from conftest import wait_for
 from weld_core.conversions import pointcloud2_to_profile, pose_to_stamped, seconds_to_stamp
@@ -148,10 +149,10 @@ def test_sim_nodes_publish_over_dds_on_sim_time(ros_context):
         with robot.lock:
             sent = sorted(sec + nanosec * 1e-9 for sec, nanosec in robot.sent)
         assert sent[0] <= stamp_s <= sent[-1]
-        # it paces the simulation (as the welder does): a horizon 0.1 s (pace_lead_s) past
-        # a pose it rendered from
+        # it paces the simulation: a horizon 0.1 s (pace_lead_s) past a pose it rendered
+        # from (the welder takes no pose and does not pace without the arc or touch sensing)
         sources = {m.frame_id: m.stamp for m in got['pace']}      # the latest of each
-        assert set(sources) == {'sim_profiler', 'sim_welder'}
+        assert set(sources) == {'sim_profiler'}
         pace = sources['sim_profiler']
         assert sent[0] + 0.1 < pace.sec + pace.nanosec * 1e-9 <= sent[-1] + 0.1 + 1e-6
         x, z = pointcloud2_to_profile(cloud)
@@ -188,6 +189,8 @@ def test_sim_nodes_publish_over_dds_on_sim_time(ros_context):
         assert wait_for(lambda: got['state'] and got['state'][-1].arc_on, 20.0)
         # the wire tip runs on the surface, but the touch input is dead under the arc
         assert not got['state'][-1].touching
+        # with the arc on it takes every pose, in lockstep
+        assert wait_for(lambda: any(m.frame_id == 'sim_welder' for m in got['pace']), 20.0)
         # sim time goes on (the torch standing at the end): the welder publishes its
         # deposits on a sim-time timer, after it has worked through every pose
         spinning.start_clock()
@@ -271,8 +274,27 @@ def test_welder_touch_input_switches_with_the_pose_not_the_state_timer(ros_conte
     probe = Node('probe', context=ros_context)
     states = []
     probe.create_subscription(WelderState, '/welder/state', states.append, STATE_QOS)
+    sensing = probe.create_client(SetBool, '/welder/touch_sensing')
     spinning = Spinning(ros_context, (welder, robot, probe), robot)
+
+    def switch(on):
+        assert sensing.wait_for_service(timeout_sec=10.0)
+        future = sensing.call_async(SetBool.Request(data=on))
+        assert wait_for(future.done, 30.0)
+        return future.result()
+
+    def pose_readers():
+        return robot.count_subscribers('/sim/tcp_pose_true')
+
     try:
+        # no pose stream without touch sensing (or the arc), and no touch input
+        time.sleep(1.0)              # discovery: a reader would be matched by now
+        assert pose_readers() == 0
+        spinning.start_clock()
+        response = switch(True)
+        assert response.success and response.message == 'touch sensing on: not touching'
+        assert wait_for(lambda: pose_readers() == 1, 10.0)
+        spinning.stop_clock()
         for _ in range(20):          # sim time runs: the timer publishes the state
             robot.step()
             time.sleep(0.05)
@@ -283,5 +305,9 @@ def test_welder_touch_input_switches_with_the_pose_not_the_state_timer(ros_conte
         assert wait_for(lambda: states and states[-1].touching, 20.0)
         assert (states[-1].header.stamp.sec, states[-1].header.stamp.nanosec) == \
             (stamp.sec, stamp.nanosec)
+        # switched off: the input goes dead at once, and the stream stops
+        assert switch(False).success
+        assert wait_for(lambda: not states[-1].touching, 20.0)
+        assert wait_for(lambda: pose_readers() == 0, 10.0)
     finally:
         spinning.close()

@@ -1,5 +1,6 @@
 """The fast-mode lockstep: PaceGate, and the controller loop waiting on it."""
 import socket
+import threading
 import time
 
 import pytest
@@ -52,7 +53,7 @@ def test_the_fast_mode_controller_waits_at_the_horizon():
     pc.bind(('127.0.0.1', 0))
     pc.settimeout(0.5)
     loop = RsiRobotLoop(robot, pc.getsockname(), fast_mode=True, fast_reply_timeout_s=0.3,
-                        bind_address=('127.0.0.1', 0), pace=gate.allows)
+                        bind_address=('127.0.0.1', 0), pace=gate)
     loop.start()
     answered = []
     try:
@@ -72,3 +73,23 @@ def test_the_fast_mode_controller_waits_at_the_horizon():
     finally:
         loop.stop()
         pc.close()
+
+
+def test_a_waiting_controller_wakes_at_the_update():
+    gate = PaceGate(timeout_s=60.0)
+    gate.update('sensor', 1.0, wall_s=time.monotonic())
+    assert gate.wait(0.5, timeout_s=0.0)                # within the horizon: at once
+    assert not gate.wait(2.0, timeout_s=0.05)           # behind: the wait times out
+    released = threading.Timer(0.05, gate.update, ('sensor', 3.0, time.monotonic()))
+    released.start()
+    try:
+        assert gate.wait(2.0, timeout_s=30.0)           # woken by the new horizon
+    finally:
+        released.join()
+
+
+def test_a_waiting_controller_wakes_when_the_silent_source_is_dropped():
+    gate = PaceGate(timeout_s=0.1)
+    gate.update('sensor', 1.0, wall_s=time.monotonic())
+    assert gate.wait(2.0, timeout_s=30.0)               # no update: dropped after 0.1 s
+    assert gate.dropped == ['sensor']

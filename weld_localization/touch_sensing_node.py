@@ -8,7 +8,9 @@ along X and Z of {W} with the torch orientation unchanged.
 
 The robot moves only through the RSI bridge's action ``/rsi/move_linear``; the
 touch input is ``/welder/state`` (``touching``), read after each move from a
-state message that arrived after the move ended. The search waits on the
+state message that arrived after the move ended. The welder's touch sensing
+(its sensing voltage on the wire) is switched on for the search and off after
+it through ``touch_sensing_service`` (std_srvs/SetBool). The search waits on the
 bridge and the welder in blocking code, on a thread of its own
 (``weld_core.async_wait.run_in_thread``), so the node's single-threaded
 executor takes the answers meanwhile.
@@ -26,6 +28,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
+from std_srvs.srv import SetBool
 from weld_interfaces.action import MoveLinear, TouchSense
 from weld_interfaces.msg import WelderState
 
@@ -80,6 +83,9 @@ class TouchSensingNode(Node):
                   0.01, 60.0),
             Param('touch_settle_s', 0.05, 'After a move, use only welder states stamped this '
                   'much later, s (the welder must have seen the final pose)', 0.0, 5.0),
+            Param('touch_sensing_service', '/welder/touch_sensing', 'The welder\'s touch-sensing '
+                  'switch (std_srvs/SetBool), on for the search and off after it',
+                  read_only=True),
         ])
         self.add_on_set_parameters_callback(self._check_parameters)
         self._search_parameters()  # fail at start on an inconsistent set
@@ -93,6 +99,9 @@ class TouchSensingNode(Node):
                                  callback_group=self._group)
         self._move = ThreadSafeActionClient(self, MoveLinear, '/rsi/move_linear',
                                             callback_group=self._group)
+        self._sensing = self.create_client(SetBool,
+                                           self.get_parameter('touch_sensing_service').value,
+                                           callback_group=self._group)
         self._busy = threading.Lock()
         self._server = ActionServer(self, TouchSense, '/touch_sensing/touch_sense',
                                     execute_callback=self._execute,
@@ -163,6 +172,16 @@ class TouchSensingNode(Node):
             raise TouchSensingError(f'{what} timed out after {timeout_s:g} s')
         return future.result()
 
+    def _switch_sensing(self, on: bool) -> None:
+        """Switch the welder's touch sensing on or off (blocking, on the search's thread)."""
+        name = self._sensing.srv_name
+        if not self._sensing.wait_for_service(timeout_sec=5.0):
+            raise TouchSensingError(f'the welder\'s touch-sensing switch {name} is not available')
+        response = self._wait(self._sensing.call_async(SetBool.Request(data=on)), 10.0,
+                              f'switching touch sensing {"on" if on else "off"} ({name})')
+        if not response.success:
+            raise TouchSensingError(f'{name}: {response.message}')
+
     def _move_to(self, target: Pose) -> tuple[Pose, int]:
         """One linear move through the bridge.
 
@@ -219,6 +238,21 @@ class TouchSensingNode(Node):
         return result
 
     def _run(self, goal_handle, result: TouchSense.Result) -> None:
+        with self._state_lock:
+            count = self._state_count
+        switched_ns = self.get_clock().now().nanoseconds
+        self._switch_sensing(True)
+        try:
+            # the input at the start pose: a state judged with the sensing on
+            self._search(goal_handle, result, self._touch_after(max(count - 1, 0), switched_ns))
+        finally:
+            try:
+                self._switch_sensing(False)
+            except TouchSensingError as exc:
+                # the search's own outcome stands; the welder keeps sensing, harmlessly
+                self.get_logger().warning(f'touch sensing left on: {exc}')
+
+    def _search(self, goal_handle, result: TouchSense.Result, touching_at_start: bool) -> None:
         start = msg_to_pose(goal_handle.request.start_pose)
         torch = kuka_abc_to_matrix(self.get_parameter('torch_a_deg').value,
                                    self.get_parameter('torch_b_deg').value,
@@ -226,9 +260,7 @@ class TouchSensingNode(Node):
         joint_rotation = start.rotation @ torch.T      # bRw = bRg . (wRg)^T
         plate_b_deg = matrix_to_kuka_abc(joint_rotation)[1]
         search = TouchSearch(self._search_parameters(), plate_b_deg)
-        with self._state_lock:
-            count = self._state_count
-        search.start(self._touch_after(max(count - 1, 0)))
+        search.start(touching_at_start)
         feedback = TouchSense.Feedback()
         while (move := search.next_move()) is not None:
             if goal_handle.is_cancel_requested:

@@ -19,6 +19,7 @@ simulation for a bounded time only; it joins again with its next horizon.
 from __future__ import annotations
 
 import threading
+import time
 from dataclasses import dataclass
 
 
@@ -32,7 +33,10 @@ class PaceGate:
     """The horizons of the pacing sources; whether a cycle at a sim time may run.
 
     Updates come from one thread (the node's subscription) and queries from
-    another (the controller loop); a short lock guards the mapping.
+    another (the controller loop); a short lock guards the mapping, and its
+    condition wakes a controller waiting in :meth:`wait` at each update (a
+    polling controller at SCHED_FIFO took a core's wake-ups and the GIL from
+    the very sensors it waited for).
 
     Args:
         timeout_s: Wall time a source may hold the gate without a new horizon, s.
@@ -44,6 +48,7 @@ class PaceGate:
         self.timeout_s = float(timeout_s)
         self._horizons: dict[str, _Horizon] = {}
         self._lock = threading.Lock()
+        self._changed = threading.Condition(self._lock)
         self.dropped: list[str] = []     # sources dropped for silence, for the node's log
 
     @property
@@ -65,6 +70,7 @@ class PaceGate:
                 self._horizons[source] = _Horizon(float(horizon_s), float(wall_s))
             else:
                 self._horizons.pop(source, None)
+            self._changed.notify_all()
 
     def allows(self, sim_time_s: float, wall_s: float) -> bool:
         """Whether a cycle at ``sim_time_s`` may run now (no source is behind).
@@ -76,17 +82,48 @@ class PaceGate:
             sim_time_s: Sim time of the cycle to run, s.
             wall_s: Monotonic wall time now, s.
         """
-        allowed = True
         with self._lock:
-            for source, horizon in list(self._horizons.items()):
-                if sim_time_s <= horizon.sim_s:
-                    continue
-                if wall_s - horizon.wall_s > self.timeout_s:
-                    del self._horizons[source]
-                    self.dropped.append(source)
-                    continue
-                allowed = False
-        return allowed
+            return self._next_drop_s(sim_time_s, wall_s) is None
+
+    def wait(self, sim_time_s: float, timeout_s: float) -> bool:
+        """Block until a cycle at ``sim_time_s`` may run, at most ``timeout_s`` of wall time.
+
+        Wakes at each :meth:`update` and when a source behind would be dropped.
+
+        Args:
+            sim_time_s: Sim time of the cycle to run, s.
+            timeout_s: Longest wait, s (wall clock).
+
+        Returns:
+            Whether the cycle may run (False: the wait timed out).
+        """
+        deadline_s = time.monotonic() + timeout_s
+        with self._lock:
+            while True:
+                now_s = time.monotonic()
+                drop_s = self._next_drop_s(sim_time_s, now_s)
+                if drop_s is None:
+                    return True
+                if now_s >= deadline_s:
+                    return False
+                self._changed.wait(min(deadline_s, drop_s) - now_s)
+
+    def _next_drop_s(self, sim_time_s: float, wall_s: float) -> float | None:
+        """None when no source is behind ``sim_time_s``, else when the first behind is dropped.
+
+        Drops the sources behind for longer than the timeout; call with the lock held.
+        """
+        first_drop_s = None
+        for source, horizon in list(self._horizons.items()):
+            if sim_time_s <= horizon.sim_s:
+                continue
+            drop_s = horizon.wall_s + self.timeout_s
+            if wall_s > drop_s:
+                del self._horizons[source]
+                self.dropped.append(source)
+                continue
+            first_drop_s = drop_s if first_drop_s is None else min(first_drop_s, drop_s)
+        return first_drop_s
 
 
 class PaceHorizon:

@@ -49,8 +49,10 @@ from weld_rsi_bridge.errors import MalformedDatagram
 from weld_rsi_bridge.protocol import (CARTESIAN_AXES, JOINT_AXES, RsiConfig, apply_correction,
                                       frame_to_rp, parse_datagram, rob_format, rp_to_frame,
                                       sen_format)
+from weld_sim.pacing import PaceGate
 
 KSS29002 = 'KSS29002'
+_PACE_WAIT_S = 0.05     # a waiting loop looks at its stop flag this often, s
 
 
 class SimRobotError(WeldError):
@@ -459,7 +461,7 @@ class RsiRobotLoop:
                  fast_reply_timeout_s: float = 0.05, max_real_time_factor: float = 0.0,
                  bind_address: tuple[str, int] = ('0.0.0.0', 0),
                  on_cycle: Callable[[RsiRobot], None] | None = None, rt_priority: int = 0,
-                 pace: Callable[[float, float], bool] | None = None):
+                 pace: PaceGate | None = None):
         """Open the socket (not yet running).
 
         Args:
@@ -476,9 +478,9 @@ class RsiRobotLoop:
             rt_priority: SCHED_FIFO priority of the loop thread, 1..99, as the controller's
                 RSI runs in real time (0: normal scheduling; where not permitted it runs
                 normally and says so in :attr:`events`).
-            pace: Fast mode: ``pace(sim_time_s, monotonic_s)`` says whether the next
-                cycle may run; the loop waits while it says no (the lockstep with
-                the simulated sensors, :class:`weld_sim.pacing.PaceGate`).
+            pace: Fast mode: the lockstep with the simulated sensors
+                (:class:`weld_sim.pacing.PaceGate`); the loop blocks in its
+                ``wait(sim_time_s, timeout_s)`` until the next cycle may run.
         """
         self.robot = robot
         self.pc_address = pc_address
@@ -630,9 +632,9 @@ class RsiRobotLoop:
             if self.fast_mode and self.pace is not None:
                 # sim time waits for the slowest simulated sensor (outside the lock:
                 # a restart may come meanwhile)
-                while self._running.is_set() and not self.pace(robot.sim_time_s,
-                                                               time.monotonic()):
-                    time.sleep(0.0005)
+                while self._running.is_set() and not self.pace.wait(robot.sim_time_s,
+                                                                    _PACE_WAIT_S):
+                    pass
             if self.fast_mode and self.max_real_time_factor > 0:
                 ahead = (robot.sim_time_s - sim_start) / self.max_real_time_factor - \
                     (time.monotonic() - wall_start)

@@ -129,7 +129,7 @@ class SimRobotNode(Node):
                                  fast_reply_timeout_s=p['fast_reply_timeout_ms'] / 1000.0,
                                  max_real_time_factor=p['max_real_time_factor'],
                                  on_cycle=self._on_cycle, rt_priority=p['rt_priority'],
-                                 pace=self.pace_gate.allows if self._fast else None)
+                                 pace=self.pace_gate if self._fast else None)
         self._last_status = None
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.2, self._publish_status, clock=steady)

@@ -47,7 +47,7 @@ nodes:
       rate_hz: 25.0               # 5 profiles per mm at the paper's 5 mm/s scan
       use_sim_time: false         # profiles on the true poses' clock: no /clock to take
       transfer_on_start: false    # laser_profiler switches the transfer on for each scan
-      pace_lead_s: 0.4            # a horizon on /sim/pace every 100 ms of sim time, not every
+      pace_lead_s: 1.0            # a horizon on /sim/pace every 250 ms of sim time, not every
                                   # profile: each is a callback in sim_robot beside its RSI thread
     restart: true
   - name: sim_welder
@@ -55,7 +55,8 @@ nodes:
     parameters:
       state_rate_hz: 10.0         # a sim-time timer ticks with /clock (10 Hz); the touch input
                                   # is published as it switches
-      pace_lead_s: 0.4            # a horizon every 100 ms of sim time, not every pose (40 ms)
+      pace_lead_s: 1.0            # a horizon every 250 ms of sim time, not every pose (40 ms);
+                                  # it takes poses only with the arc or touch sensing on
     required: true
 
   # --- the welding nodes
