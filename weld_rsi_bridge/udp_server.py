@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import collections
 import socket
+import struct
 import threading
 import time
 from collections.abc import Callable
@@ -110,7 +111,11 @@ class RsiServer:
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
             sock.bind((bind_ip, config.port if port is None else port))
         self._socket = sock
-        self._socket.settimeout(_IDLE_TIMEOUT_S)
+        # Blocking with the idle timeout as SO_RCVTIMEO: a Python socket timeout is a poll
+        # before each read, one more syscall a cycle (each costly on a VM).
+        self._socket.settimeout(None)
+        self._socket.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO,
+                                struct.pack('ll', 0, int(_IDLE_TIMEOUT_S * 1e6)))
         self._thread: threading.Thread | None = None
         # The fast path: the exact layout this controller's SEND section gives.
         rob = rob_format(config)
@@ -193,7 +198,7 @@ class RsiServer:
         while self._running.is_set():
             try:
                 data, address = recvfrom(65536)
-            except TimeoutError:
+            except (BlockingIOError, TimeoutError):   # EAGAIN at SO_RCVTIMEO
                 self._idle()
                 continue
             except OSError as exc:

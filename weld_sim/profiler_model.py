@@ -30,7 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from weld_core.frames import Pose
-from weld_sim.profiler_kernel import blocked_sight_lines, first_hits_into, warm_up
+from weld_sim.profiler_kernel import (blocked_sight_lines, cut_in_sensor, first_hits_into,
+                                     hits_in_seam, table_hits_into, warm_up)
 from weld_sim.scene import Scene
 from weld_sim.workpiece import DepositGrid, cross_section_segments
 
@@ -102,24 +103,6 @@ class Profile:
         return np.isfinite(self.x_mm) & np.isfinite(self.z_mm)
 
 
-def _clip_to_length(points_s: np.ndarray, length_mm: float) -> np.ndarray:
-    """Clip 3D segments (S, 2, 3) to y in [0, length]; drop those outside."""
-    a, b = points_s[:, 0], points_s[:, 1]
-    dy = b[:, 1] - a[:, 1]
-    with np.errstate(divide='ignore', invalid='ignore'):
-        t0 = np.where(np.abs(dy) > 1e-12, (0.0 - a[:, 1]) / dy, -np.inf)
-        t1 = np.where(np.abs(dy) > 1e-12, (length_mm - a[:, 1]) / dy, np.inf)
-    lo = np.clip(np.maximum(0.0, np.minimum(t0, t1)), 0.0, 1.0)
-    hi = np.clip(np.minimum(1.0, np.maximum(t0, t1)), 0.0, 1.0)
-    flat = np.abs(dy) <= 1e-12
-    inside_flat = (a[:, 1] >= 0.0) & (a[:, 1] <= length_mm)
-    lo = np.where(flat, 0.0, lo)
-    hi = np.where(flat, np.where(inside_flat, 1.0, 0.0), hi)
-    keep = hi - lo > 1e-9
-    d = b - a
-    return np.stack([a + lo[:, None] * d, a + hi[:, None] * d], axis=1)[keep]
-
-
 class ProfilerModel:
     """Renders profiles of a scene.
 
@@ -185,30 +168,21 @@ class ProfilerModel:
         b_h_sc = sensor_pose.to_matrix()
         for joint in self.scene.joints:
             s_h_sc = self._seam_inv[joint.sequence] @ b_h_sc
-            segs2 = self._cut(joint, s_h_sc, deposits)
-            if segs2 is None:
+            segments = self._cut(joint, s_h_sc, deposits)
+            if segments is None:
                 continue
             # each ray (s t, apex + t) against the cut's segments; the nearest hit wins
-            first_hits_into(s, apex, np.ascontiguousarray(segs2.reshape(-1, 4)),
-                            joint.sequence, best_t, cos_inc, joint_of)
+            first_hits_into(s, apex, segments, joint.sequence, best_t, cos_inc, joint_of)
         # the table, a horizontal plane in base
-        r, o = b_h_sc[:3, :3], b_h_sc[:3, 3]
-        origin_z = o[2] + r[2, 2] * apex
-        dz = r[2, 0] * s + r[2, 2]
-        with np.errstate(divide='ignore', invalid='ignore'):
-            t_table = (self.scene.table_z_mm - origin_z) / dz
-        table = (t_table > 0.0) & (t_table < best_t) & np.isfinite(t_table)
-        cos_table = np.abs(dz) / np.hypot(s, 1.0)
-        best_t = np.where(table, t_table, best_t)
-        cos_inc = np.where(table, cos_table, cos_inc)
-        joint_of = np.where(table, 0, joint_of)
+        table_hits_into(s, apex, np.ascontiguousarray(b_h_sc[2, :3]), float(b_h_sc[2, 3]),
+                        self.scene.table_z_mm, best_t, cos_inc, joint_of)
         z = np.where(np.isfinite(best_t), apex + best_t, np.nan)
         x = s * (z - apex)
         return Profile(x, z, cos_inc, joint_of)
 
     def _cut(self, joint, s_h_sc: np.ndarray,
              deposits: dict[int, DepositGrid] | None) -> np.ndarray | None:
-        """The laser plane's cut of one joint as 2D segments in the scancontrol x-z plane."""
+        """The laser plane's cut of one joint: (M, 4) segments in the scancontrol x-z plane."""
         rot, org = s_h_sc[:3, :3], s_h_sc[:3, 3]
         normal = rot[:, 1]                      # laser plane normal (sensor y) in {S}
         if abs(normal[1]) < 0.05:
@@ -219,14 +193,9 @@ class ProfilerModel:
         mid_z = joint.groove.thickness_mm / 2.0
         y0 = org[1] - (normal[0] * (0.0 - org[0]) + normal[2] * (mid_z - org[2])) / normal[1]
         deposit = None if deposits is None else deposits.get(joint.sequence)
-        segs = self._outline(joint, deposit, y0)                    # (S, 2, 2): x, z in {S}
-        x, z = segs[..., 0], segs[..., 1]
-        y = org[1] - (normal[0] * (x - org[0]) + normal[2] * (z - org[2])) / normal[1]
-        pts = _clip_to_length(np.stack([x, y, z], axis=-1), joint.groove.length_mm)
-        if pts.size == 0:
-            return None
-        local = (pts - org) @ rot                                   # into scancontrol
-        return local[..., [0, 2]]
+        segments = cut_in_sensor(self._outline(joint, deposit, y0), np.ascontiguousarray(rot),
+                                 np.ascontiguousarray(org), joint.groove.length_mm)
+        return segments if segments.shape[0] else None
 
     def render(self, sensor_pose: Pose, deposits: dict[int, DepositGrid] | None = None,
                rng: np.random.Generator | None = None) -> Profile:
@@ -272,20 +241,17 @@ class ProfilerModel:
         b_h_sc = sensor_pose.to_matrix()
         receiver_sc = np.asarray(self.spec.receiver_offset_mm, dtype=float)
         for joint in self.scene.joints:
-            mine = (hits.joint == joint.sequence) & np.isfinite(hits.z_mm)
-            if not np.any(mine):
-                continue
             s_h_sc = self._seam_inv[joint.sequence] @ b_h_sc
-            rot, org = s_h_sc[:3, :3], s_h_sc[:3, 3]
-            pts_sc = np.stack([hits.x_mm[mine], np.zeros(mine.sum()), hits.z_mm[mine]], axis=1)
-            pts = pts_sc @ rot.T + org
+            rot, org = np.ascontiguousarray(s_h_sc[:3, :3]), np.ascontiguousarray(s_h_sc[:3, 3])
+            indices, x, y, z = hits_in_seam(hits.joint, joint.sequence, hits.x_mm, hits.z_mm,
+                                            rot, org)
+            if not indices.size:
+                continue
             cam = rot @ receiver_sc + org
             deposit = None if deposits is None else deposits.get(joint.sequence)
-            segs = self._outline(joint, deposit, float(np.median(pts[:, 1])))
+            segs = self._outline(joint, deposit, float(np.median(y)))
             # 2D (x, z) sight lines from each hit toward the receiver vs the outline
-            blocked = blocked_sight_lines(np.ascontiguousarray(pts[:, 0]),
-                                          np.ascontiguousarray(pts[:, 2]), float(cam[0]),
-                                          float(cam[2]),
-                                          np.ascontiguousarray(segs.reshape(-1, 4)))
-            visible[np.flatnonzero(mine)[blocked]] = False
+            blocked = blocked_sight_lines(x, z, float(cam[0]), float(cam[2]),
+                                          segs.reshape(-1, 4))
+            visible[indices[blocked]] = False
         return visible

@@ -36,6 +36,7 @@ from __future__ import annotations
 import math
 import os
 import socket
+import struct
 import threading
 import time
 from collections.abc import Callable
@@ -533,6 +534,38 @@ class RsiRobotLoop:
         with self._lock:
             self.robot.restart()
 
+    def _collect_fast(self) -> bool:
+        """Fast mode: read the reply to this cycle's datagram; True if one was accepted.
+
+        The socket blocks with the reply timeout set once as SO_RCVTIMEO, so the
+        usual cycle is one recvfrom (a timeout in Python's socket is a poll and
+        a non-blocking read, and switching modes an ioctl each: on this VM the
+        syscalls were a good part of the cycle). Anything but the accepted reply
+        falls back to the general reading until the deadline.
+        """
+        deadline = time.monotonic() + self.fast_reply_timeout_s
+        try:
+            data, _ = self._socket.recvfrom(65536)
+        except OSError:                 # EAGAIN at SO_RCVTIMEO: no reply in time
+            return False
+        if self._take(data):
+            return True
+        accepted = self._collect(deadline, True)
+        self._socket.settimeout(None)   # blocking again, with its SO_RCVTIMEO
+        return accepted
+
+    def _take(self, data: bytes) -> bool:
+        """Offer one datagram to the controller and count it; True if accepted."""
+        status = self.robot.offer_reply(data)
+        if status == 'accepted':
+            self.replies += 1
+            return True
+        if status == 'wrong_ipoc':
+            self.wrong_ipoc += 1
+        elif status == 'malformed':
+            self.malformed += 1
+        return False
+
     def _collect(self, deadline: float, stop_on_reply: bool) -> bool:
         """Read replies until ``deadline`` (monotonic); True if one was accepted."""
         sock = self._socket
@@ -548,26 +581,21 @@ class RsiRobotLoop:
                 return accepted
             except OSError:
                 return accepted
-            status = self.robot.offer_reply(data)
-            if status == 'accepted':
+            if self._take(data):
                 accepted = True
-                self.replies += 1
                 if stop_on_reply:
                     return True
-            elif status == 'wrong_ipoc':
-                self.wrong_ipoc += 1
-            elif status == 'malformed':
-                self.malformed += 1
 
     def _drain_stale(self) -> None:
         """Drop replies that arrived after their cycle ended (they are late)."""
         sock = self._socket
-        sock.settimeout(0.0)        # non-blocking (a timeout would wait before the read)
+        if sock.gettimeout() is not None:
+            sock.settimeout(0.0)    # a Python timeout polls for it before even a DONTWAIT read
         recvfrom = sock.recvfrom
         while True:
             try:
-                data, _ = recvfrom(65536)
-            except (BlockingIOError, OSError):
+                data, _ = recvfrom(65536, socket.MSG_DONTWAIT)
+            except OSError:             # BlockingIOError: nothing more queued
                 return
             self.robot.offer_reply(data)       # never accepted: the IPOC has moved on
             self.wrong_ipoc += 1
@@ -588,9 +616,15 @@ class RsiRobotLoop:
                 self.events.append(f'SCHED_FIFO priority {self.rt_priority} not permitted ({exc}): '
                                    'normal scheduling')
         robot = self.robot
+        if self.fast_mode:
+            seconds, micros = divmod(max(int(self.fast_reply_timeout_s * 1e6), 1), 1_000_000)
+            self._socket.settimeout(None)
+            self._socket.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO,
+                                    struct.pack('ll', seconds, micros))
         next_send = time.monotonic()
         wall_start = time.monotonic()
         sim_start = robot.sim_time_s
+        stale_possible = True           # a reply may come after its cycle ended
         while self._running.is_set():
             if not robot.active:
                 time.sleep(0.002)
@@ -598,7 +632,8 @@ class RsiRobotLoop:
                 wall_start, sim_start = time.monotonic(), robot.sim_time_s
                 continue
             with self._lock:
-                self._drain_stale()
+                if stale_possible:
+                    self._drain_stale()
                 # During a pause the datagram is lost on the way: the cycle runs, unanswered.
                 if time.monotonic() >= self._pause_until:
                     try:
@@ -608,7 +643,7 @@ class RsiRobotLoop:
                 # Publish the state this datagram reports while the PC works on its reply.
                 self._call_on_cycle()
                 if self.fast_mode:
-                    accepted = self._collect(time.monotonic() + self.fast_reply_timeout_s, True)
+                    accepted = self._collect_fast()
                     if not accepted and not self._sensor_seen:
                         # RSI is switched on once the PC side answers (as an operator
                         # starts the program after the PC): under load the bridge may
@@ -622,6 +657,9 @@ class RsiRobotLoop:
                     if next_send < time.monotonic() - robot.cycle_s:
                         next_send = time.monotonic()      # a stall of the VM: no burst to catch up
                     accepted = self._collect(next_send, False)
+                # only a cycle without its reply leaves one to come late (a duplicate
+                # of an accepted one is read as a wrong IPOC in the next cycle)
+                stale_possible = not accepted or not self.fast_mode
                 if not accepted:
                     self.late_cycles += 1
                 was_active = robot.active
