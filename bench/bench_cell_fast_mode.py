@@ -25,7 +25,11 @@ Per phase: sim time over wall time between the first and the last of
 sim_robot's 5 Hz ``/sim/rsi_status`` messages inside the phase (this process
 takes nothing faster, so it adds no load), the late RSI replies, and the CPU
 each node's process spent per second of sim time (from /proc, independent of
-the machine's load).
+the machine's load). ``moving``: the same over the status intervals in which
+the bridge's ``/rsi/state`` (20 Hz wall) said a move ran throughout. Between
+moves nothing but laser_profiler's wall-clock work (evaluating the scan,
+its result) holds the idle controller, which then cycles at the RSI pair's
+own speed, so the whole phase's figure can exceed what the cell does moving.
 """
 
 from __future__ import annotations
@@ -67,16 +71,26 @@ def _wait(future, timeout_s: float):
 
 
 class StatusWatch:
-    """sim_robot's ``/sim/rsi_status`` (5 Hz wall): (sim s, wall s, delay) samples."""
+    """sim_robot's ``/sim/rsi_status`` (5 Hz wall): (sim s, wall s, delay) samples;
+    the bridge's ``/rsi/state`` (20 Hz wall): (wall s, moving) samples."""
 
     def __init__(self) -> None:
         self.samples: list[tuple[float, float, int]] = []
+        self.moving: list[tuple[float, bool]] = []
         self._lock = threading.Lock()
 
     def on_status(self, msg) -> None:
         status = json.loads(msg.data)
         with self._lock:
             self.samples.append((status['sim_time_s'], time.monotonic(), status['delay']))
+
+    def on_robot_state(self, msg) -> None:
+        with self._lock:
+            self.moving.append((time.monotonic(), bool(msg.moving)))
+
+    def _moving_throughout(self, wall0: float, wall1: float) -> bool:
+        states = [m for w, m in self.moving if wall0 - 0.06 <= w <= wall1]
+        return bool(states) and all(states)
 
     def window(self, wall_start: float, wall_end: float) -> dict:
         """Sim over wall time between the first and the last sample inside a wall window."""
@@ -85,9 +99,17 @@ class StatusWatch:
         if len(inside) < 2:
             return {'real_time_factor': None, 'note': 'fewer than 2 status samples'}
         (sim0, wall0, delay0), (sim1, wall1, delay1) = inside[0], inside[-1]
-        return {'sim_s': round(sim1 - sim0, 3), 'wall_s': round(wall1 - wall0, 3),
-                'real_time_factor': round((sim1 - sim0) / (wall1 - wall0), 2),
-                'late_replies': delay1 - delay0}
+        row = {'sim_s': round(sim1 - sim0, 3), 'wall_s': round(wall1 - wall0, 3),
+               'real_time_factor': round((sim1 - sim0) / (wall1 - wall0), 2),
+               'late_replies': delay1 - delay0}
+        with self._lock:
+            pairs = [(b[0] - a[0], b[1] - a[1]) for a, b in zip(inside, inside[1:])
+                     if self._moving_throughout(a[1], b[1])]
+        moving_sim_s, moving_wall_s = sum(p[0] for p in pairs), sum(p[1] for p in pairs)
+        if moving_wall_s > 0:
+            row['moving'] = {'sim_s': round(moving_sim_s, 3), 'wall_s': round(moving_wall_s, 3),
+                             'real_time_factor': round(moving_sim_s / moving_wall_s, 2)}
+        return row
 
 
 def main() -> None:
@@ -100,6 +122,8 @@ def main() -> None:
                         help="sim_robot's max_real_time_factor (0: none)")
     parser.add_argument('--cell-only', action='store_true',
                         help='the simulated cell and the RSI bridge only (no laser_profiler)')
+    parser.add_argument('--log-dir', default='',
+                        help='keep the nodes\' logs in this folder (default: a temporary one)')
     parser.add_argument('-p', '--param', action='append', default=[], metavar='NODE.PARAM:=VALUE',
                         help='parameter override of the graph (repeatable; VALUE is YAML)')
     args = parser.parse_args()
@@ -122,7 +146,8 @@ def main() -> None:
     from weld_core.action_client import ThreadSafeActionClient
     from weld_core.conversions import pose_to_msg, pose_to_stamped
     from weld_core.frames import Pose
-    from weld_core.qos import LATCHED_QOS
+    from weld_core.qos import LATCHED_QOS, STATE_QOS
+    from weld_interfaces.msg import RobotState
     from weld_interfaces.action import MoveLinear, ScanSeam
     from std_srvs.srv import SetBool
 
@@ -153,6 +178,7 @@ def main() -> None:
     node = Node('bench_cell_fast_mode', context=context)
     watch = StatusWatch()
     node.create_subscription(String, '/sim/rsi_status', watch.on_status, LATCHED_QOS)
+    node.create_subscription(RobotState, '/rsi/state', watch.on_robot_state, STATE_QOS)
     executor = MultiThreadedExecutor(num_threads=4, context=context)
     executor.add_node(node)
     threading.Thread(target=executor.spin, daemon=True).start()
@@ -187,8 +213,9 @@ def main() -> None:
     try:
         with tempfile.TemporaryDirectory() as tmp:
             skip = JOB_NODES + (('laser_profiler',) if args.cell_only else ())
+            log_dir = Path(args.log_dir) if args.log_dir else Path(tmp) / 'logs'
             supervisor = Supervisor(GRAPH, overrides=overrides, skip=skip,
-                                    log_dir=Path(tmp) / 'logs', output=None, env=child_env())
+                                    log_dir=log_dir, output=None, env=child_env())
             with supervisor:
                 supervisor.wait_until_ready(
                     topics=['/clock', '/rsi/tcp_pose', '/scancontrol_pointcloud'],

@@ -222,10 +222,11 @@ class FakeCell(Node):
         return result
 
 
-def test_touch_sensing_ends_in_the_groove(ros_context, graph):
+def touch_sense(ros_context, graph, sensing_switch=True):
+    """Run touch sensing from the initial torch pose against a fake cell: (cell, result)."""
     add, thread = graph
     start = initial_torch_pose(JOINT, TorchPoseParameters(standoff_mm=12.0))
-    cell = add(FakeCell(start, ros_context))
+    cell = add(FakeCell(start, ros_context, sensing_switch))
     add(TouchSensingNode(context=ros_context))
     client_node = add(Node('client', context=ros_context))
     client = ThreadSafeActionClient(client_node, TouchSense, '/touch_sensing/touch_sense')
@@ -233,7 +234,11 @@ def test_touch_sensing_ends_in_the_groove(ros_context, graph):
     assert client.wait_for_server(timeout_sec=10.0)
     handle = wait_for(client.send_goal_async(TouchSense.Goal(start_pose=pose_to_msg(start))))
     assert handle.accepted
-    result = wait_for(handle.get_result_async(), 60.0).result
+    return cell, wait_for(handle.get_result_async(), 60.0).result
+
+
+def test_touch_sensing_ends_in_the_groove(ros_context, graph):
+    cell, result = touch_sense(ros_context, graph)
     assert result.success, result.message
     groove = np.array([result.groove_point.x, result.groove_point.y, result.groove_point.z]) * 1e3
     x_w = JOINT.inverse().transform_points(groove)[0, 0]
@@ -248,16 +253,7 @@ def test_touch_sensing_ends_in_the_groove(ros_context, graph):
 
 
 def test_touch_sensing_without_the_welders_switch_fails_before_any_move(ros_context, graph):
-    add, thread = graph
-    start = initial_torch_pose(JOINT, TorchPoseParameters(standoff_mm=12.0))
-    cell = add(FakeCell(start, ros_context, sensing_switch=False))
-    add(TouchSensingNode(context=ros_context))
-    client_node = add(Node('client', context=ros_context))
-    client = ThreadSafeActionClient(client_node, TouchSense, '/touch_sensing/touch_sense')
-    thread.start()
-    assert client.wait_for_server(timeout_sec=10.0)
-    handle = wait_for(client.send_goal_async(TouchSense.Goal(start_pose=pose_to_msg(start))))
-    result = wait_for(handle.get_result_async(), 60.0).result
+    cell, result = touch_sense(ros_context, graph, sensing_switch=False)
     assert not result.success
     assert '/welder/touch_sensing is not available' in result.message
     assert cell.moves == []

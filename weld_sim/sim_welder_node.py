@@ -60,6 +60,7 @@ _MAX_STEP_S = 1.0   # poses dropped under load: the metal of the gap is spread o
                     # only a gap longer than this (a stall) is cut short
 _CATCH_UP_S = 2.0   # longest wall-time wait for a pose as new as the clock (a new
                     # subscription's match, then the poses queued before the request)
+_NO_POSE = f'no true TCP pose within {_CATCH_UP_S:g} s (is the controller running?)'
 
 
 class SimWelderNode(Node):
@@ -219,20 +220,12 @@ class SimWelderNode(Node):
             response.success, response.message = True, 'arc off'
             return response
         if self._pose is None:
-            self._switch_pose_stream()
-            response.success = False
-            response.message = (f'arc refused: no true TCP pose within {_CATCH_UP_S:g} s '
-                                '(is the controller running?)')
-            self.get_logger().warning(response.message)
-            return response
+            return self._refuse(response, f'arc refused: {_NO_POSE}')
         try:
             sequence = self._model.check_arc_on(self._pose, request.wire_feed_speed * MM_PER_M,
                                                 request.current, request.voltage)
         except ArcRefusedError as exc:
-            self._switch_pose_stream()
-            response.success, response.message = False, f'arc refused: {exc}'
-            self.get_logger().warning(response.message)
-            return response
+            return self._refuse(response, f'arc refused: {exc}')
         self._model.reset_path()
         self._arc = request
         self._publish_state()
@@ -253,16 +246,18 @@ class SimWelderNode(Node):
         # the state published before the answer is the input at the torch's pose now
         if not await self._catch_up():
             self._touch_sensing = False
-            self._switch_pose_stream()
-            response.success = False
-            response.message = (f'touch sensing not switched on: no true TCP pose within '
-                                f'{_CATCH_UP_S:g} s (is the controller running?)')
-            self.get_logger().warning(response.message)
-            return response
+            return self._refuse(response, f'touch sensing not switched on: {_NO_POSE}')
         self._publish_state()
         response.success = True
         response.message = 'touch sensing on: ' + ('touching' if self._touching
                                                    else 'not touching')
+        return response
+
+    def _refuse(self, response, message: str):
+        """Answer a request with success=false and the reason (logged); poses only as needed."""
+        self._switch_pose_stream()
+        response.success, response.message = False, message
+        self.get_logger().warning(message)
         return response
 
     def _publish_state(self) -> None:
