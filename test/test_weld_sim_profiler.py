@@ -8,6 +8,7 @@ import pytest
 from weld_core.conversions import pointcloud2_to_profile, profile_to_pointcloud2, seconds_to_stamp
 from weld_core.frames import Pose
 from weld_sim.calibration import CellCalibration
+from weld_sim.profiler_kernel import cut_in_sensor
 from weld_sim.profiler_model import ProfilerModel, ProfilerSpec
 from weld_sim.scene import load_scene, random_scene
 from weld_sim.welder_model import WelderModel
@@ -139,3 +140,18 @@ def test_random_placements_render_on_their_surfaces():
         # a tapered gap is cut at the cross-section where the plane meets the seam
         # centre: the few mm the plane spans along the seam shift the walls by < 0.02 mm
         assert np.abs(res[~on_face]).max() < 0.02
+
+
+def test_the_cut_of_an_outline_is_clipped_to_the_joints_length():
+    # a laser plane oblique to the seam: x/2 + y = 0 in {S}; along the outline's
+    # segment (x -10..10 at z 0) y runs from 5 to -5, so only x <= 0 lies on the joint
+    a = 0.5
+    x_sc = np.array([1.0, -a, 0.0]) / np.hypot(1.0, a)
+    y_sc = np.array([a, 1.0, 0.0]) / np.hypot(1.0, a)
+    rotation = np.column_stack([x_sc, y_sc, [0.0, 0.0, 1.0]])
+    outline = np.array([[[-10.0, 0.0], [10.0, 0.0]]])
+    cut = cut_in_sensor(outline, rotation, np.array([0.0, 0.0, 100.0]), 100.0)
+    np.testing.assert_allclose(cut, [[-10.0 * np.hypot(1.0, a), -100.0, 0.0, -100.0]],
+                               atol=1e-12)
+    # the joint's far end: nothing of this segment lies at y >= 10
+    assert cut_in_sensor(outline, rotation, np.array([0.0, 10.0, 100.0]), 4.0).shape == (0, 4)

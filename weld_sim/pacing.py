@@ -34,9 +34,8 @@ class PaceGate:
 
     Updates come from one thread (the node's subscription) and queries from
     another (the controller loop); a short lock guards the mapping, and its
-    condition wakes a controller waiting in :meth:`wait` at each update (a
-    polling controller at SCHED_FIFO took a core's wake-ups and the GIL from
-    the very sensors it waited for).
+    condition wakes a controller waiting in :meth:`wait` at each update, so a
+    held controller (a SCHED_FIFO thread) sleeps instead of polling.
 
     Args:
         timeout_s: Wall time a source may hold the gate without a new horizon, s.
