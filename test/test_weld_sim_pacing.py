@@ -93,3 +93,38 @@ def test_a_waiting_controller_wakes_when_the_silent_source_is_dropped():
     gate.update('sensor', 1.0, wall_s=time.monotonic())
     assert gate.wait(2.0, timeout_s=30.0)               # no update: dropped after 0.1 s
     assert gate.dropped == ['sensor']
+
+
+def test_the_sources_behind_a_cycle_are_named():
+    gate = PaceGate(timeout_s=60.0)
+    gate.update('sim_profiler', 10.0, wall_s=time.monotonic())
+    gate.update('sim_welder', 12.0, wall_s=time.monotonic())
+    assert gate.behind(9.0) == ()
+    assert gate.behind(11.0) == ('sim_profiler',)
+    assert gate.behind(13.0) == ('sim_profiler', 'sim_welder')
+
+
+def test_a_long_hold_is_reported_with_the_source_that_held_it():
+    gate = PaceGate(timeout_s=60.0)
+    robot = RsiRobot(config('relative'), START, 'relative')
+    gate.update('sensor', robot.sim_time_s + 0.009, wall_s=time.monotonic())   # two cycles on
+    pc = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    pc.bind(('127.0.0.1', 0))
+    pc.settimeout(0.5)
+    loop = RsiRobotLoop(robot, pc.getsockname(), fast_mode=True, fast_reply_timeout_s=0.3,
+                        bind_address=('127.0.0.1', 0), pace=gate)
+    loop.start()
+    try:
+        for _ in range(3):
+            data, address = pc.recvfrom(4096)
+            pc.sendto(sen(parse_datagram(data, 'Rob').ipoc), address)
+        time.sleep(1.5)                    # held at the horizon for longer than 1 s
+        assert not any('held' in e for e in loop.events)
+        gate.update('sensor', robot.sim_time_s + 1.0, wall_s=time.monotonic())
+        data, _ = pc.recvfrom(4096)        # released
+        held = [e for e in loop.events if 'held' in e]
+        assert len(held) == 1 and held[0].startswith('sim time held ') \
+            and held[0].endswith('by sensor'), loop.events
+    finally:
+        loop.stop()
+        pc.close()

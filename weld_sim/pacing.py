@@ -84,6 +84,12 @@ class PaceGate:
         with self._lock:
             return self._next_drop_s(sim_time_s, wall_s) is None
 
+    def behind(self, sim_time_s: float) -> tuple[str, ...]:
+        """Names of the sources whose horizon a cycle at ``sim_time_s`` (sim s) is past."""
+        with self._lock:
+            return tuple(sorted(name for name, horizon in self._horizons.items()
+                                if sim_time_s > horizon.sim_s))
+
     def wait(self, sim_time_s: float, timeout_s: float) -> bool:
         """Block until a cycle at ``sim_time_s`` may run, at most ``timeout_s`` of wall time.
 

@@ -54,6 +54,7 @@ from weld_sim.pacing import PaceGate
 
 KSS29002 = 'KSS29002'
 _PACE_WAIT_S = 0.05     # a waiting loop looks at its stop flag this often, s
+_LONG_HOLD_S = 1.0      # a lockstep hold this long (wall s) is reported
 
 
 class SimRobotError(WeldError):
@@ -607,6 +608,22 @@ class RsiRobotLoop:
             except Exception as exc:  # noqa: BLE001 - publishing must not stop the controller
                 self.events.append(f'on_cycle failed: {exc!r}')
 
+    def _wait_for_pace(self, sim_time_s: float) -> None:
+        """Hold the cycle at ``sim_time_s`` until every pacing source allows it.
+
+        A hold longer than ``_LONG_HOLD_S`` of wall time is reported in
+        :attr:`events` with the sources that held it (a real link would count
+        it as lost packets; here it is a simulated sensor falling behind).
+        """
+        held_by = self.pace.behind(sim_time_s)
+        start_s = time.monotonic()
+        while self._running.is_set() and not self.pace.wait(sim_time_s, _PACE_WAIT_S):
+            pass
+        held_s = time.monotonic() - start_s
+        if held_s > _LONG_HOLD_S:
+            self.events.append(f'sim time held {held_s:.1f} s of wall time at '
+                               f'{sim_time_s:.3f} s by {", ".join(held_by) or "a pacing source"}')
+
     def _run(self) -> None:
         if self.rt_priority > 0:
             try:       # this thread only (Linux schedules threads)
@@ -670,9 +687,8 @@ class RsiRobotLoop:
             if self.fast_mode and self.pace is not None:
                 # sim time waits for the slowest simulated sensor (outside the lock:
                 # a restart may come meanwhile)
-                while self._running.is_set() and not self.pace.wait(robot.sim_time_s,
-                                                                    _PACE_WAIT_S):
-                    pass
+                if not self.pace.wait(robot.sim_time_s, _PACE_WAIT_S):
+                    self._wait_for_pace(robot.sim_time_s)
             if self.fast_mode and self.max_real_time_factor > 0:
                 ahead = (robot.sim_time_s - sim_start) / self.max_real_time_factor - \
                     (time.monotonic() - wall_start)
