@@ -44,17 +44,23 @@ def test_the_timeout_must_be_positive():
         PaceGate(timeout_s=0.0)
 
 
-def test_the_fast_mode_controller_waits_at_the_horizon():
-    gate = PaceGate(timeout_s=60.0)
-    robot = RsiRobot(config('relative'), START, 'relative')
-    start_s = robot.sim_time_s
-    gate.update('sensor', start_s + 0.021, wall_s=time.monotonic())   # five cycles of 4 ms on
+def paced_loop(robot: RsiRobot, gate: PaceGate):
+    """A started fast-mode controller loop on the gate, and the PC's socket it sends to."""
     pc = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     pc.bind(('127.0.0.1', 0))
     pc.settimeout(0.5)
     loop = RsiRobotLoop(robot, pc.getsockname(), fast_mode=True, fast_reply_timeout_s=0.3,
                         bind_address=('127.0.0.1', 0), pace=gate)
     loop.start()
+    return loop, pc
+
+
+def test_the_fast_mode_controller_waits_at_the_horizon():
+    gate = PaceGate(timeout_s=60.0)
+    robot = RsiRobot(config('relative'), START, 'relative')
+    start_s = robot.sim_time_s
+    gate.update('sensor', start_s + 0.021, wall_s=time.monotonic())   # five cycles of 4 ms on
+    loop, pc = paced_loop(robot, gate)
     answered = []
     try:
         for _ in range(20):
@@ -108,12 +114,7 @@ def test_a_long_hold_is_reported_with_the_source_that_held_it():
     gate = PaceGate(timeout_s=60.0)
     robot = RsiRobot(config('relative'), START, 'relative')
     gate.update('sensor', robot.sim_time_s + 0.009, wall_s=time.monotonic())   # two cycles on
-    pc = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    pc.bind(('127.0.0.1', 0))
-    pc.settimeout(0.5)
-    loop = RsiRobotLoop(robot, pc.getsockname(), fast_mode=True, fast_reply_timeout_s=0.3,
-                        bind_address=('127.0.0.1', 0), pace=gate)
-    loop.start()
+    loop, pc = paced_loop(robot, gate)
     try:
         for _ in range(3):
             data, address = pc.recvfrom(4096)
