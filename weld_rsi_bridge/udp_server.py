@@ -47,6 +47,22 @@ _BRIDGE_ELEMENTS = ('RIst', 'RSol', 'Delay')
 _IDLE_TIMEOUT_S = 0.01
 
 
+def set_receive_timeout(sock: socket.socket, timeout_s: float) -> None:
+    """Make ``sock`` blocking with ``timeout_s`` as its kernel receive timeout (SO_RCVTIMEO).
+
+    A read then is one ``recvfrom`` that raises BlockingIOError at the timeout;
+    a Python socket timeout instead polls before every read, one more syscall a
+    cycle (each costly on a VM). Linux ``struct timeval`` (two longs).
+
+    Args:
+        sock: A UDP socket.
+        timeout_s: Receive timeout, s (> 0).
+    """
+    seconds, micros = divmod(max(int(timeout_s * 1e6), 1), 1_000_000)
+    sock.settimeout(None)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, struct.pack('ll', seconds, micros))
+
+
 class RsiServer:
     """The PC side of RSI: answers every robot datagram (see the module docstring).
 
@@ -111,11 +127,7 @@ class RsiServer:
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
             sock.bind((bind_ip, config.port if port is None else port))
         self._socket = sock
-        # Blocking with the idle timeout as SO_RCVTIMEO: a Python socket timeout is a poll
-        # before each read, one more syscall a cycle (each costly on a VM).
-        self._socket.settimeout(None)
-        self._socket.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO,
-                                struct.pack('ll', 0, int(_IDLE_TIMEOUT_S * 1e6)))
+        set_receive_timeout(self._socket, _IDLE_TIMEOUT_S)
         self._thread: threading.Thread | None = None
         # The fast path: the exact layout this controller's SEND section gives.
         rob = rob_format(config)

@@ -36,7 +36,6 @@ from __future__ import annotations
 import math
 import os
 import socket
-import struct
 import threading
 import time
 from collections.abc import Callable
@@ -50,6 +49,7 @@ from weld_rsi_bridge.errors import MalformedDatagram
 from weld_rsi_bridge.protocol import (CARTESIAN_AXES, JOINT_AXES, RsiConfig, apply_correction,
                                       frame_to_rp, parse_datagram, rob_format, rp_to_frame,
                                       sen_format)
+from weld_rsi_bridge.udp_server import set_receive_timeout
 from weld_sim.pacing import PaceGate
 
 KSS29002 = 'KSS29002'
@@ -634,10 +634,7 @@ class RsiRobotLoop:
                                    'normal scheduling')
         robot = self.robot
         if self.fast_mode:
-            seconds, micros = divmod(max(int(self.fast_reply_timeout_s * 1e6), 1), 1_000_000)
-            self._socket.settimeout(None)
-            self._socket.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO,
-                                    struct.pack('ll', seconds, micros))
+            set_receive_timeout(self._socket, self.fast_reply_timeout_s)
         next_send = time.monotonic()
         wall_start = time.monotonic()
         sim_start = robot.sim_time_s
