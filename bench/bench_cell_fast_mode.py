@@ -23,7 +23,8 @@ transfer on, every profile rendered and published with no consumer.
 
 Per phase: sim time over wall time between the first and the last of
 sim_robot's 5 Hz ``/sim/rsi_status`` messages inside the phase (this process
-takes nothing faster, so it adds no load), the late RSI replies, and the CPU
+takes nothing faster than the bridge's 20 Hz ``/rsi/state``, so it adds little
+load), the late RSI replies, and the CPU
 each node's process spent per second of sim time (from /proc, independent of
 the machine's load). ``moving``: the same over the status intervals in which
 the bridge's ``/rsi/state`` (20 Hz wall) said a move ran throughout. Between
@@ -89,6 +90,7 @@ class StatusWatch:
             self.moving.append((time.monotonic(), bool(msg.moving)))
 
     def _moving_throughout(self, wall0: float, wall1: float) -> bool:
+        # from the state just before the interval (20 Hz: at most 50 ms old) to its end
         states = [m for w, m in self.moving if wall0 - 0.06 <= w <= wall1]
         return bool(states) and all(states)
 
