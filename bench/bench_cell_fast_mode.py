@@ -4,33 +4,36 @@
         [-p NODE.PARAM:=VALUE]
 
 ``config/graphs/sim.yaml`` as the main job brings it up (each node its own
-process, the sensors in lockstep with sim time on ``/sim/pace``), without the
-job's nodes (localiser, touch sensing, compensation, planner, sequencer) and
-without the job's real-time cap: sim_robot, rsi_bridge, sim_camera,
-sim_profiler, sim_welder and laser_profiler. On joint 1 of the paper's scene
-this process then runs what a job does between two re-scans:
+process; sim time waits for laser_profiler's answers to the profiles), without
+the job's nodes (localiser, touch sensing, compensation, planner, sequencer)
+and without the job's real-time cap while moving: sim_cell, rsi_bridge and
+laser_profiler. On joint 1 of the paper's scene this process then runs what
+a job does between two re-scans:
 
 * weld: the planned root pass (the planner on the true groove, the paper's
-  procedure), arc on, weaving along ``--weld-mm`` of the seam: every RSI
-  cycle deposits metal in sim_welder, which takes every true pose;
-* scan: the measuring scan of the whole joint (sim_profiler renders 25
+  procedure), arc on, weaving along ``--weld-mm`` of the seam: sim_cell's
+  welder deposits metal every ``welder.deposit_every_n_cycles`` RSI cycles at
+  the controller's true TCP;
+* scan: the measuring scan of the whole joint (sim_cell's profiler takes 25
   profiles per sim second, laser_profiler extracts each one).
 
-``--cell-only`` measures the simulated cell itself (weld_sim's nodes) with the
-RSI bridge as its only client: laser_profiler is left out, and the scan phase
+``--cell-only`` measures the simulated cell itself (sim_cell) with the RSI
+bridge as its only client: laser_profiler is left out, and the scan phase
 is the same motion (the approach, both legs at 5 mm/s) with the profile
 transfer on, every profile rendered and published with no consumer.
 
 Per phase: sim time over wall time between the first and the last of
-sim_robot's 5 Hz ``/sim/rsi_status`` messages inside the phase (this process
+sim_cell's 5 Hz ``/sim/rsi_status`` messages inside the phase (this process
 takes nothing faster than the bridge's 20 Hz ``/rsi/state``, so it adds little
 load), the late RSI replies, and the CPU
 each node's process spent per second of sim time (from /proc, independent of
 the machine's load). ``moving``: the same over the status intervals in which
 the bridge's ``/rsi/state`` (20 Hz wall) said a move ran throughout. Between
-moves nothing but laser_profiler's wall-clock work (evaluating the scan,
-its result) holds the idle controller, which then cycles at the RSI pair's
-own speed, so the whole phase's figure can exceed what the cell does moving.
+moves the resting controller runs at most ``rest_real_time_factor`` (1 in
+the graph: as on a real cell) times the wall clock, so the whole phase's
+figure is below what the cell does moving; ``-p
+sim_cell.rest_real_time_factor:=0`` lets it cycle at the RSI pair's own speed
+at rest too.
 """
 
 from __future__ import annotations
@@ -72,7 +75,7 @@ def _wait(future, timeout_s: float):
 
 
 class StatusWatch:
-    """sim_robot's ``/sim/rsi_status`` (5 Hz wall): (sim s, wall s, delay) samples;
+    """sim_cell's ``/sim/rsi_status`` (5 Hz wall): (sim s, wall s, delay) samples;
     the bridge's ``/rsi/state`` (20 Hz wall): (wall s, moving) samples."""
 
     def __init__(self) -> None:
@@ -117,11 +120,11 @@ class StatusWatch:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--robot-rt-priority', type=int, default=50,
-                        help="sim_robot's controller thread at SCHED_FIFO (0: normal)")
+                        help="sim_cell's controller thread at SCHED_FIFO (0: normal)")
     parser.add_argument('--weld-mm', type=float, default=300.0,
                         help='length of the root pass welded, mm (the joint is 300)')
     parser.add_argument('--cap', type=float, default=0.0,
-                        help="sim_robot's max_real_time_factor (0: none)")
+                        help="sim_cell's max_real_time_factor (0: none)")
     parser.add_argument('--cell-only', action='store_true',
                         help='the simulated cell and the RSI bridge only (no laser_profiler)')
     parser.add_argument('--log-dir', default='',
@@ -170,9 +173,9 @@ def main() -> None:
     fraction = min(1.0 - run_in, run_in + args.weld_mm / joint.groove.length_mm)
     start, end = (Pose(start.position_mm + f * (end.position_mm - start.position_mm),
                        start.quaternion_xyzw) for f in (run_in, fraction))
-    overrides = {'sim_robot.max_real_time_factor': args.cap,
-                 'sim_robot.rt_priority': args.robot_rt_priority,
-                 'sim_robot.start_pose': [float(v) for v in above(start, seam, 30.0).to_kuka()]}
+    overrides = {'sim_cell.max_real_time_factor': args.cap,
+                 'sim_cell.rt_priority': args.robot_rt_priority,
+                 'sim_cell.start_pose': [float(v) for v in above(start, seam, 30.0).to_kuka()]}
     overrides.update(extra)
 
     context = Context()

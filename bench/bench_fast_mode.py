@@ -1,15 +1,18 @@
 """Fast mode: how much faster than real time the simulated cell runs on this machine.
 
-sim_robot (fast_mode, no real-time cap) and rsi_bridge run as their own
+sim_cell (fast_mode, no real-time cap) and rsi_bridge run as their own
 processes, as in a job; this process sends a long weaving move over the
 ``/rsi/move_linear`` action and watches ``/clock``. The ratio is sim time /
 wall time over the move: sim time = the move's planned cycles (the bridge steps
-one per cycle), wall time = goal accepted to result; sim_robot's 5 Hz
+one per cycle), wall time = goal accepted to result; sim_cell's 5 Hz
 /sim/rsi_status gives a coarse cross-check (the bench adds no /clock load).
 Beside it, in the same run: the CPU each process spends per cycle (from /proc,
 independent of the machine's load) and a bare Python UDP ping-pong between two
-processes, the floor of any two-process RSI exchange here. With ``--with-sensors`` the other simulated nodes
-(sim_profiler, sim_camera, sim_welder), when their modules exist, run too.
+processes, the floor of any two-process RSI exchange here. Without
+``--with-sensors`` sim_cell's profiler transfer is off (its welder reports its
+state all the same, and its camera is triggered only); with it, the profiler
+streams at ``--profiler-hz`` (no consumer answers: sim time does not wait for
+one) and the camera free-runs at ``--camera-hz`` (0: triggered only).
 Prints JSON.
 
     .venv/bin/python bench/bench_fast_mode.py [--cycle-ms 4] [--with-sensors]
@@ -18,7 +21,6 @@ Prints JSON.
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import os
 import platform
@@ -102,14 +104,21 @@ def main() -> None:
     parser.add_argument('--cycle-ms', type=int, default=4, choices=(4, 12))
     parser.add_argument('--length-mm', type=float, default=200.0)
     parser.add_argument('--speed-mm-s', type=float, default=2.5)
-    parser.add_argument('--with-sensors', action='store_true')
+    parser.add_argument('--with-sensors', action='store_true',
+                        help="sim_cell's profiler streams (and its camera free-runs at "
+                             "--camera-hz)")
+    parser.add_argument('--profiler-hz', type=float, default=100.0,
+                        help='profile rate in sim time with --with-sensors, Hz')
+    parser.add_argument('--camera-hz', type=float, default=0.0,
+                        help='camera frame rate in sim time with --with-sensors, Hz (0: '
+                             'triggered only; 5 MP frames)')
     parser.add_argument('--bridge-sim-time', default='false', choices=('true', 'false'),
                         help='false (default): the bridge stamps from IPOC, no /clock subscription')
     parser.add_argument('--clock-every', type=int, default=5, help='as config/graphs/sim.yaml')
     parser.add_argument('--pose-every', type=int, default=5, help='as config/graphs/sim.yaml')
     parser.add_argument('--joints-every', type=int, default=5, help='as config/graphs/sim.yaml')
     parser.add_argument('--robot-rt-priority', type=int, default=0,
-                        help="sim_robot's controller thread at SCHED_FIFO (0: normal)")
+                        help="sim_cell's controller thread at SCHED_FIFO (0: normal)")
     parser.add_argument('--bridge-rt-priority', type=int, default=50,
                         help="the bridge's loop process at SCHED_FIFO (the node's default)")
     args = parser.parse_args()
@@ -131,24 +140,25 @@ def main() -> None:
              'bind_ip:=127.0.0.1', f'cycle_ms:={args.cycle_ms}', f'use_sim_time:={args.bridge_sim_time}',
              f'stamp_from_ipoc:={"true" if args.bridge_sim_time == "false" else "false"}',
              f'pose_publish_every_n:={args.pose_every}', f'rt_priority:={args.bridge_rt_priority}'),
-        node('weld_sim.sim_robot_node', f'rsi_config:={CONFIG}', 'fast_mode:=true',
+        node('weld_sim.sim_cell_node', f'rsi_config:={CONFIG}', 'fast_mode:=true',
              'pc_ip:=127.0.0.1', f'pc_port:={port}', f'cycle_ms:={args.cycle_ms}',
              f'pose_every_n_cycles:={args.pose_every}', f'clock_every_n_cycles:={args.clock_every}',
-             f'joints_every_n_cycles:={args.joints_every}', f'rt_priority:={args.robot_rt_priority}'),
+             f'joints_every_n_cycles:={args.joints_every}', f'rt_priority:={args.robot_rt_priority}',
+             f'profiler.transfer_on_start:={"true" if args.with_sensors else "false"}',
+             f'profiler.rate_hz:={args.profiler_hz}',
+             f'camera.rate_hz:={args.camera_hz if args.with_sensors else 0.0}'),
     ]
-    sensors = []
+    sensors = ['welder']
     if args.with_sensors:
-        for name in ('sim_profiler', 'sim_camera', 'sim_welder'):
-            module = f'weld_sim.{name}_node'
-            if importlib.util.find_spec(module) is not None:
-                processes.append(node(module, 'use_sim_time:=true'))
-                sensors.append(name)
+        sensors.append(f'profiler {args.profiler_hz:g} Hz')
+        if args.camera_hz > 0:
+            sensors.append(f'camera {args.camera_hz:g} Hz')
     rclpy.init()
     client = rclpy.create_node('bench_fast_mode')
     clock = {'first': None, 'last': None}
 
     def on_status(msg):
-        # sim_robot's own status (5 Hz): watching /clock here would load the machine.
+        # sim_cell's own status (5 Hz): watching /clock here would load the machine.
         status = json.loads(msg.data)
         t = (status['sim_time_s'], time.monotonic())
         previous = clock.get('status')
@@ -189,7 +199,7 @@ def main() -> None:
         handle = future.result()
         wall_start = time.monotonic()
         start = clock['last']
-        pids = {'sim_robot': processes[1].pid, 'rsi_bridge node': processes[0].pid}
+        pids = {'sim_cell': processes[1].pid, 'rsi_bridge node': processes[0].pid}
         for child in children(processes[0].pid):
             pids['rsi_bridge loop process'] = child
         cpu_start = {name: cpu_s(pid) for name, pid in pids.items()}
@@ -208,7 +218,7 @@ def main() -> None:
             'cycle_ms': args.cycle_ms, 'clock_every_n_cycles': args.clock_every,
             'pose_every_n_cycles': args.pose_every, 'bridge_rt_priority': args.bridge_rt_priority,
             'robot_rt_priority': args.robot_rt_priority, 'joints_every_n_cycles': args.joints_every, 'bridge_use_sim_time': args.bridge_sim_time,
-            'nodes': ['sim_robot', 'rsi_bridge'] + sensors,
+            'nodes': ['sim_cell', 'rsi_bridge'], 'sim_cell_devices': sensors,
             'move': {'length_mm': args.length_mm, 'speed_mm_s': args.speed_mm_s,
                      'weave_mm': 3.0, 'success': result.success,
                      "final_error_mm": round(result.position_error * 1000.0, 6),
@@ -216,7 +226,7 @@ def main() -> None:
                      "message": result.message},
             'sim_time_s': round(sim_s, 3), 'wall_time_s': round(wall_s, 3),
             'real_time_factor': round(sim_s / wall_s, 2),
-            # Cross-check from sim_robot's 5 Hz status (sim time and its arrival, coarse).
+            # Cross-check from sim_cell's 5 Hz status (sim time and its arrival, coarse).
             'status_real_time_factor': round((end[0] - start[0]) / max(1e-9, end[1] - start[1]), 2),
             # Load-independent: CPU each process spends per RSI cycle.
             'cpu_us_per_cycle': {name: round((cpu_end[name] - cpu_start[name]) /

@@ -1,11 +1,13 @@
 """Seam scans of the live simulated cell under CPU load: profile density and measured lengths (JSON).
 
-    .venv/bin/python bench/bench_scan_load.py [--hogs N] [--speed-mm-s V]
+    .venv/bin/python bench/bench_scan_load.py [--hogs N] [--speed-mm-s V] [--joints N]
 
-The graph of ``test/test_weld_laser_sim_scan.py`` (sim_robot in fast mode
-without a cap, rsi_bridge, sim_profiler at 100 Hz, laser_profiler, each a
-process) scans the paper's three joints both ways from their true seam
-frames, while ``--hogs`` busy-looping processes load the machine. Per joint:
+The graph of ``test/test_weld_laser_sim_scan.py`` (sim_cell in fast mode
+without a cap, its profiler at 100 Hz streaming during the scans and sim time
+waiting for laser_profiler's answers; rsi_bridge, laser_profiler; each a
+process) scans the paper's three joints (the first ``--joints``) both ways
+from their true seam frames, while ``--hogs`` busy-looping processes load the
+machine. Per joint:
 the profiles the scan recorded per second of sim time (the sensor's rate is
 100 Hz), the longest hole between consecutive profiles in sim time, and the
 measured length against the truth (300 mm).
@@ -54,6 +56,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--hogs', type=int, default=10, help='busy-looping processes')
     parser.add_argument('--speed-mm-s', type=float, default=20.0)
+    parser.add_argument('--joints', type=int, default=3, choices=(1, 2, 3),
+                        help='scan the first N joints of the scene')
     args = parser.parse_args()
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     scene = load_scene(SCENE)
@@ -79,7 +83,7 @@ def main() -> None:
                 supervisor.wait_until_ready(timeout_s=120)
                 client = ThreadSafeActionClient(node, ScanSeam, '/laser/scan_seam')
                 assert client.wait_for_server(timeout_sec=30)
-                for joint in scene.joints:
+                for joint in scene.joints[:args.joints]:
                     goal = ScanSeam.Goal(joint_sequence=joint.sequence,
                                          seam_frame=pose_to_msg(frames[joint.sequence]),
                                          scan_length=0.34, speed=args.speed_mm_s * 1e-3,

@@ -27,10 +27,7 @@ REPO = Path(__file__).resolve().parents[1]
 # ``ros2 run weld_automation NAME`` / ``.venv/bin/NAME``: the package's contract.
 NODES = {
     'weld': 'weld_bringup.cli:main',
-    'sim_robot': 'weld_sim.sim_robot_node:main',
-    'sim_camera': 'weld_sim.sim_camera_node:main',
-    'sim_profiler': 'weld_sim.sim_profiler_node:main',
-    'sim_welder': 'weld_sim.sim_welder_node:main',
+    'sim_cell': 'weld_sim.sim_cell_node:main',
     'rsi_bridge': 'weld_rsi_bridge.rsi_bridge_node:main',
     'qr_localizer': 'weld_localization.qr_localizer_node:main',
     'touch_sensing': 'weld_localization.touch_sensing_node:main',

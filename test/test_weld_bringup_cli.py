@@ -28,7 +28,8 @@ def test_help_lists_every_subcommand(capsys):
 
 def test_package_nodes_are_the_declared_console_scripts():
     nodes = package_nodes()
-    assert {'talker', 'rsi_bridge', 'sim_robot', 'sequencer'} <= set(nodes)
+    assert {'talker', 'rsi_bridge', 'sim_cell', 'sequencer'} <= set(nodes)
+    assert not {'sim_robot', 'sim_camera', 'sim_profiler', 'sim_welder'} & set(nodes)
     assert 'weld' not in nodes
     command = node_command('talker', ['--ros-args', '-p', 'rate_hz:=5.0'])
     assert command[0] == sys.executable and command[-3:] == ['--ros-args', '-p', 'rate_hz:=5.0']

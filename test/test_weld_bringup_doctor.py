@@ -153,7 +153,8 @@ def _graph(tmp_path, text: str):
 def test_graph_files_and_the_simulated_controllers_port(tmp_path):
     graph = _graph(tmp_path, f"""
 nodes:
-  - {{name: sim_robot, executable: sim_robot, parameters: {{rsi_config: {SIM_RSI}, pc_port: 49300}}}}
+  - {{name: sim_cell, executable: sim_cell, parameters: {{rsi_config: {SIM_RSI}, pc_port: 49300,
+                                                        camera.camera_info_file: {CELL}/camera_info.yaml}}}}
   - {{name: rsi_bridge, executable: rsi_bridge, parameters: {{rsi_config: {SIM_RSI}, port: 49301}}}}
   - {{name: qr_localizer, executable: qr_localizer, parameters: {{hand_eye_file: {CELL}/hand_eye.yaml}}}}
   - {{name: laser_profiler, executable: laser_profiler, parameters: {{hand_laser_file: ''}}}}
@@ -161,20 +162,29 @@ nodes:
     params = dr.described_parameters(graph)
     files = dr.calibration_files(graph, params)
     kinds = sorted((f.kind, f.node) for f in files)
-    # the laser uses inline parameters (''); no sim_camera: the driver's camera_info is checked
-    assert kinds == [('camera_info', 'camera driver'), ('hand_eye', 'qr_localizer'),
-                     ('rsi_config', 'rsi_bridge'), ('rsi_config', 'sim_robot')]
+    # the laser uses inline parameters (''); sim_cell's camera reads its camera_info file
+    assert kinds == [('camera_info', 'sim_cell'), ('hand_eye', 'qr_localizer'),
+                     ('rsi_config', 'rsi_bridge'), ('rsi_config', 'sim_cell')]
     checks = {c.detail.split(':')[0]: c for c in dr.check_calibration_files(files, params, graph)}
     bridge = checks['rsi_bridge.rsi_config']
     assert bridge.status == dr.FAIL
-    assert 'sim_robot sends to 49300, rsi_bridge listens on 49301' in bridge.detail
+    assert 'sim_cell sends to 49300, rsi_bridge listens on 49301' in bridge.detail
     fixed = apply_overrides(graph, {'rsi_bridge.port': 49300})
     params = dr.described_parameters(fixed)
     checks = dr.check_calibration_files(dr.calibration_files(fixed, params), params, fixed)
     status = {c.detail.split(':')[0]: c.status for c in checks}
-    assert status == {'sim_robot.rsi_config': dr.OK, 'rsi_bridge.rsi_config': dr.OK,
+    assert status == {'sim_cell.rsi_config': dr.OK, 'rsi_bridge.rsi_config': dr.OK,
                       'qr_localizer.hand_eye_file': dr.OK,
-                      'camera driver.camera_info_url': dr.FAIL}   # no <config>/cell here
+                      'sim_cell.camera.camera_info_file': dr.OK}
+    # without the simulated camera, the camera driver's file is checked (in <config>/cell,
+    # missing here)
+    real = apply_overrides(fixed, skip=['sim_cell'])
+    params = dr.described_parameters(real)
+    files = dr.calibration_files(real, params)
+    assert ('camera_info', 'camera driver') in {(f.kind, f.node) for f in files}
+    checks = dr.check_calibration_files(files, params, real)
+    status = {c.detail.split(':')[0]: c.status for c in checks}
+    assert status['camera driver.camera_info_url'] == dr.FAIL
 
 
 # --- topic expectations and verdicts ----------------------------------------------------
@@ -186,11 +196,26 @@ def test_expected_rates_follow_the_node_parameters():
     assert expected['/rsi/tcp_pose'].rate_hz == pytest.approx(25.0)      # 4 ms x 10
     assert expected['/clock'].rate_hz == pytest.approx(10.0)             # 4 ms x 25
     assert expected['/sim/tcp_pose_true'].rate_hz == pytest.approx(25.0)  # 4 ms x 10
-    assert expected['/welder/state'].rate_hz == pytest.approx(10.0)
+    assert expected['/welder/state'].rate_hz == pytest.approx(10.0)      # 4 ms x 25 (default)
     assert expected['/scancontrol_pointcloud'].kind == dr.ON_DEMAND       # transfer off
-    assert expected['/camera/image_raw'].kind == dr.ON_DEMAND             # triggered
+    assert expected['/camera/image_raw'].kind == dr.ON_DEMAND             # triggered (rate 0)
+    assert expected['/camera/camera_info'].kind == dr.ON_DEMAND
     assert expected['/sim/ground_truth'].kind == dr.LATCHED
-    params['sim_profiler']['transfer_on_start'] = True
+    assert expected['/sim/deposits'].kind == dr.LATCHED
+    assert {e.node for e in expected.values() if e.topic.startswith(('/sim/', '/camera/',
+                                                                     '/welder/'))} \
+        == {'/sim_cell'}
+    # the parameters sim_cell really runs with (its defaults) where the description is silent
+    bare = dict(params['sim_cell'])
+    for name in ('pose_every_n_cycles', 'welder.state_every_n_cycles'):
+        bare.pop(name, None)
+    bare['camera.rate_hz'] = 5.0
+    bare_expected = {e.topic: e for e in dr.expected_topics(graph, {**params, 'sim_cell': bare})}
+    assert bare_expected['/sim/tcp_pose_true'].rate_hz == pytest.approx(25.0)   # default 10
+    assert bare_expected['/welder/state'].rate_hz == pytest.approx(10.0)        # default 25
+    assert bare_expected['/camera/image_raw'].rate_hz == 5.0
+    assert 'camera.rate_hz = 5' in bare_expected['/camera/image_raw'].why
+    params['sim_cell']['profiler.transfer_on_start'] = True
     params['rsi_bridge']['state_rate_hz'] = 20.0
     expected = {e.topic: e for e in dr.expected_topics(graph, params)}
     assert expected['/scancontrol_pointcloud'].rate_hz == 25.0

@@ -1,9 +1,10 @@
 """weld doctor on a live supervised graph: passes when all is up, names what is missing when not.
 
-The graph: the simulated controller and the RSI bridge over real UDP in fast
-mode (graph time from sim_robot's /clock) and a talker. Doctor passes; then
-sim_robot is killed: the node is missing, /clock and /sim/tcp_pose_true have
-no publisher, /rsi/tcp_pose no new data, and the RSI link is not connected.
+The graph: the simulated cell (its controller) and the RSI bridge over real
+UDP in fast mode (graph time from sim_cell's /clock) and a talker. Doctor
+passes; then sim_cell is killed: the node is missing, /clock,
+/sim/tcp_pose_true and its devices' topics have no publisher, /rsi/tcp_pose
+no new data, and the RSI link is not connected.
 """
 
 from __future__ import annotations
@@ -28,11 +29,11 @@ GRAPH = """
 graph: doctor_live
 parameters: {{use_sim_time: true}}
 nodes:
-  - name: sim_robot
-    executable: sim_robot
+  - name: sim_cell
+    executable: sim_cell
     parameters: {{use_sim_time: false, fast_mode: true, max_real_time_factor: 1.0,
                  clock_every_n_cycles: 5, pose_every_n_cycles: 5, pc_port: {port},
-                 rsi_config: {rsi}}}
+                 rsi_config: {rsi}, profiler.transfer_on_start: false}}
   - name: rsi_bridge
     executable: rsi_bridge
     parameters: {{port: {port}, pose_publish_every_n: 5, rsi_config: {rsi}}}
@@ -50,7 +51,7 @@ TOLERANT = ['--duration', '2', '--discovery', '8', '--min-rate-fraction', '0.5',
 def _wait_for_first_message(topic: str, timeout_s: float) -> None:
     """Block until ``topic`` (a transient-local String) delivers a message, or fail.
 
-    The talker runs on graph time: it publishes only once sim_robot's /clock
+    The talker runs on graph time: it publishes only once sim_cell's /clock
     has reached it, which under load can come after the graph's publishers are
     all discovered (what ``wait_until_ready`` waits for).
     """
@@ -94,7 +95,7 @@ def test_doctor_passes_on_a_live_graph_and_names_a_missing_node(tmp_path, capsys
     # The PC side first, as on a cell: a controller whose first 100 datagrams go
     # unanswered stops RSI (KSS29002), and the bridge takes seconds to start here.
     pc_side = Supervisor(path, log_dir=tmp_path / 'logs', output=None, env=child_env(),
-                         skip=['sim_robot'])
+                         skip=['sim_cell'])
     supervisor = Supervisor(path, log_dir=tmp_path / 'logs', output=None, env=child_env(),
                             skip=['rsi_bridge', 'talker'])
     with pc_side:
@@ -104,23 +105,31 @@ def test_doctor_passes_on_a_live_graph_and_names_a_missing_node(tmp_path, capsys
             _wait_for_first_message('/chatter', timeout_s=30)
             code, checks = _doctor(path, capsys)
             assert code == 0, json.dumps(checks, indent=1)
-            for name in ('/sim_robot', '/rsi_bridge', '/talker', '/clock', '/sim/tcp_pose_true',
-                         '/rsi/tcp_pose', '/rsi/state', '/chatter'):
+            for name in ('/sim_cell', '/rsi_bridge', '/talker', '/clock', '/sim/tcp_pose_true',
+                         '/rsi/tcp_pose', '/rsi/state', '/chatter', '/welder/state',
+                         '/sim/ground_truth', '/sim/deposits', '/scancontrol_pointcloud',
+                         '/camera/image_raw', '/camera/camera_info'):
                 assert checks[name]['status'] == 'ok', checks[name]
+            # sim_cell's live parameters: welder state every 25 cycles of 4 ms, the
+            # camera triggered only, the profiles only during a transfer
+            assert '(10 expected)' in checks['/welder/state']['detail']
+            assert 'on demand (sim_cell: camera.rate_hz = 0' in checks['/camera/image_raw']['detail']
+            assert 'profiler.transfer_on_start = False' in \
+                checks['/scancontrol_pointcloud']['detail']
             # a late reply now and then is a warning
             assert checks['RSI link']['status'] in ('ok', 'warn'), checks['RSI link']
             assert '(50 expected)' in checks['/rsi/tcp_pose']['detail']
             assert '(20 expected)' in checks['/rsi/state']['detail']    # the bridge's own value
             assert checks['RSI link']['detail'].startswith('connected')
 
-            os.kill(supervisor.pids['sim_robot'], signal.SIGKILL)
+            os.kill(supervisor.pids['sim_cell'], signal.SIGKILL)
             deadline = time.monotonic() + 10
-            while 'sim_robot' in supervisor.running() and time.monotonic() < deadline:
+            while 'sim_cell' in supervisor.running() and time.monotonic() < deadline:
                 time.sleep(0.1)
             code, checks = _doctor(path, capsys, '--discovery', '4')   # it will not appear
             assert code == 1
-            assert checks['/sim_robot']['status'] == 'fail'
-            assert checks['/sim_robot']['detail'].startswith('not running')
+            assert checks['/sim_cell']['status'] == 'fail'
+            assert checks['/sim_cell']['detail'].startswith('not running')
             assert checks['/rsi_bridge']['status'] == 'ok'
             assert checks['/rsi/tcp_pose']['status'] == 'fail'
             # Without a robot the bridge has no new poses: silent, or (a bridge that
@@ -129,6 +138,7 @@ def test_doctor_passes_on_a_live_graph_and_names_a_missing_node(tmp_path, capsys
             assert pose['detail'].startswith(('silent', 'graph time not advancing')), pose
             assert checks['/sim/tcp_pose_true']['detail'] == 'no publisher'
             assert checks['/clock']['detail'] == 'no publisher'
+            assert checks['/welder/state']['detail'] == 'no publisher'
             assert checks['RSI link']['status'] == 'fail'
             assert 'not connected' in checks['RSI link']['detail']
             # /chatter runs on graph time, which stopped with /clock: its verdict is not the point

@@ -105,10 +105,22 @@ def test_shipped_graphs_are_valid_and_start_real_nodes():
             module = known[spec.executable].partition(':')[0]
             assert (REPO_ROOT / (module.replace('.', '/') + '.py')).is_file(), spec.executable
     sim = load_graph(REPO_ROOT / 'config' / 'graphs' / 'sim.yaml', executables=known)
-    robot = sim.node('sim_robot')
-    assert sim.node_parameters('sim_robot')['use_sim_time'] is False
-    assert sim.node_parameters('sim_welder')['use_sim_time'] is True      # the graph's value
-    assert robot.parameters['fast_mode'] is True and robot.required
+    cell = sim.node('sim_cell')
+    assert sim.node_parameters('sim_cell')['use_sim_time'] is False
+    assert sim.node_parameters('laser_profiler')['use_sim_time'] is True  # the graph's value
+    assert cell.parameters['fast_mode'] is True and cell.required
+    # one simulated cell: the devices are parameters of sim_cell, not nodes of their own
+    assert [n.executable for n in sim.nodes].count('sim_cell') == 1
+    assert cell.parameters['profiler.transfer_on_start'] is False
+    # an override splits node and parameter at the first dot: a dotted parameter name works
+    assert parse_override('sim_cell.profiler.rate_hz:=20.0') == \
+        ('sim_cell', 'profiler.rate_hz', 20.0)
+    changed = apply_overrides(sim, {'sim_cell.profiler.rate_hz': 20.0,
+                                    'sim_cell.camera.camera_info_file': '/x/camera_info.yaml'})
+    assert changed.node('sim_cell').parameters['profiler.rate_hz'] == 20.0
+    assert changed.node('sim_cell').parameters['camera.camera_info_file'] == \
+        '/x/camera_info.yaml'
+    assert 'profiler.rate_hz' not in changed.parameters
     assert Path(sim.parameters['scene_file']).is_file()
 
 

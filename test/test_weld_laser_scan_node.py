@@ -4,8 +4,9 @@ The cell here is an in-process stand-in: a MoveLinear action server that moves
 the TCP in 0.5 mm steps (simulated stamps), publishing /rsi/tcp_pose and, for
 every step, a profile rendered by weld_sim's ProfilerModel of the paper's
 scene at the true sensor pose (noise, dropouts, outliers, occlusion). The
-node under test is the real one, over DDS. (The same test against sim_robot,
-rsi_bridge and sim_profiler is left until those nodes exist.)
+node under test is the real one, over DDS. (The same scans against the
+simulated cell, sim_cell + rsi_bridge over RSI UDP, are in
+test_weld_laser_sim_scan.py.)
 """
 import math
 import threading

@@ -1,5 +1,5 @@
-"""scan_seam against the simulated cell: sim_robot + rsi_bridge (RSI UDP, fast mode),
-sim_profiler and laser_profiler as processes, on sim time.
+"""scan_seam against the simulated cell: sim_cell (its controller and profiler) + rsi_bridge
+(RSI UDP, fast mode) and laser_profiler as processes, on sim time.
 
 The laser node gets the nominal hand-laser calibration (config/cell/hand_laser.yaml);
 the simulation renders with the true one. For each of the paper's three joints the goal
@@ -42,19 +42,29 @@ def _graph(tmp_path, start: Pose) -> str:
         'ready': {'topics': ['/clock', '/rsi/tcp_pose'], 'actions': ['/rsi/move_linear',
                                                                       '/laser/scan_seam']},
         'nodes': [
-            {'name': 'sim_robot', 'executable': 'sim_robot', 'required': True,
+            # as in config/graphs/sim.yaml, the profiles stream only during the scans
+            # (laser_profiler switches the transfer), and sim time waits for laser_profiler's
+            # answers to them; 100 Hz: 0.2 mm apart at 20 mm/s. The lead keeps at most 25
+            # profiles unanswered (as sim.yaml's 1 s at 25 Hz): at 1 s, 100 of them filled
+            # laser_profiler's queue (SENSOR_QOS keeps 100) under load and holes of up to
+            # 0.28 s of profiles were lost (bench/bench_scan_load.py, 10 hogs)
+            {'name': 'sim_cell', 'executable': 'sim_cell', 'required': True,
              'parameters': {'use_sim_time': False, 'fast_mode': True, 'rsi_config': RSI_CONFIG,
                             'correction_mode': 'relative',
-                            'start_pose': [float(v) for v in start.to_kuka()]}},
+                            'start_pose': [float(v) for v in start.to_kuka()],
+                            'profiler.rate_hz': 100.0, 'profiler.transfer_on_start': False,
+                            'profiler.lead_s': 0.25}},
             # as in config/graphs/sim.yaml: the bridge stamps from the IPOC (the sim time
             # of the cycle); on the node clock it stamped with the last /clock received,
             # which lags the sim under load (fast mode: 20 ms late is 2.4 mm at 20 mm/s)
             {'name': 'rsi_bridge', 'executable': 'rsi_bridge', 'required': True,
              'parameters': {'rsi_config': RSI_CONFIG, 'correction_mode': 'relative',
-                            'use_sim_time': False, 'stamp_from_ipoc': True}},
-            {'name': 'sim_profiler', 'executable': 'sim_profiler', 'required': True},
+                            'use_sim_time': False, 'stamp_from_ipoc': True,
+                            # the controller holds its cycle while laser_profiler catches up
+                            'watchdog_ms': 1000}},
             {'name': 'laser_profiler', 'executable': 'laser_profiler', 'required': True,
-             'parameters': {'hand_laser_file': HAND_LASER_FILE}},
+             'parameters': {'hand_laser_file': HAND_LASER_FILE,
+                            'transfer_service': '/scancontrol/profile_transfer'}},
         ],
     }
     path = tmp_path / 'graph.yaml'
@@ -112,8 +122,9 @@ def test_scan_seam_on_the_simulated_cell(tmp_path, ros_domain_id):
         assert f.root_gap.value * 1e3 == pytest.approx(g.root_gap_mm, abs=0.2)
         assert f.root_face.value * 1e3 == pytest.approx(g.root_face_mm, abs=0.2)
         # ends within 0.2 mm idle, lengths within 0.5 mm with ten CPU hogs
-        # (bench/bench_scan_load.py), since sim time waits for sim_profiler's
-        # rendering (weld_sim.pacing); before, a loaded machine cut 3-50 mm
+        # (bench/bench_scan_load.py), since the profiles are taken in the cell's own
+        # cycles and sim time waits for laser_profiler's answers (weld_sim.pacing);
+        # before the lockstep, a loaded machine cut 3-50 mm
         assert f.length * 1e3 == pytest.approx(g.length_mm, abs=1.0)
         inv = joint.seam_pose.inverse()
         # the nominal hand-laser calibration is off by ~0.3 mm / 0.1 deg

@@ -1,12 +1,10 @@
 """Localisation and touch sensing against the simulated cell (real processes, sim time).
 
-Two set-ups:
-
-* ``fake_robot``: weld_sim's camera and welder (``sim_camera``, ``sim_welder``) with
-  ``qr_localizer`` and ``touch_sensing`` as processes; the robot is an in-process
-  stand-in publishing ``/clock``, ``/sim/tcp_pose_true`` and ``/rsi/tcp_pose`` and
-  serving ``/rsi/move_linear`` by linear interpolation.
-* ``rsi``: the whole loop, ``sim_robot`` + ``rsi_bridge`` over RSI UDP in fast mode.
+The whole loop: ``sim_cell`` (the controller, its camera and welder) + ``rsi_bridge``
+over RSI UDP in fast mode, with ``qr_localizer`` (triggering the camera, as in
+config/graphs/sim.yaml) and ``touch_sensing`` as processes. (A stand-in robot that
+published ``/sim/tcp_pose_true`` for separate camera and welder nodes ran here
+before: in sim_cell the devices read the controller's true TCP directly.)
 
 The camera looks down at the paper's three joints; ``localize`` must find them in
 sequence near the true marker poses (the nodes get the nominal calibration while
@@ -15,29 +13,22 @@ initial torch pose must end in that joint's groove.
 """
 
 import threading
-import time
 
 import numpy as np
 import pytest
 import rclpy
 import yaml
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import PoseStamped
-from rclpy.action import ActionServer
-from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.context import Context
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
-from rosgraph_msgs.msg import Clock
 from weld_interfaces.action import MoveLinear, TouchSense
 from weld_interfaces.srv import Localize
 
 from conftest import REPO_ROOT, child_env, stop_spinning
 from weld_bringup.supervisor import Supervisor
-from weld_core.conversions import (msg_to_pose, pose_to_msg, pose_to_stamped,
-                                   seconds_to_stamp)
+from weld_core.conversions import msg_to_pose, pose_to_msg, pose_to_stamped
 from weld_core.frames import Pose, homogeneous, kuka_abc_to_matrix
-from weld_core.qos import STATE_QOS
 from weld_localization.hand_eye import read_hand_eye
 from weld_localization.torch_pose import TorchPoseParameters, approach_poses
 from weld_sim.scene import load_scene
@@ -61,71 +52,29 @@ def overview_pose(scene) -> Pose:
     return Pose.from_matrix(homogeneous(rotation, camera_position - rotation @ g_h_e[:3, 3]))
 
 
-def graph_file(tmp_path, start: Pose, rsi: bool) -> str:
-    nodes = []
-    if rsi:
-        nodes += [
-            {'name': 'sim_robot', 'executable': 'sim_robot', 'required': True,
-             'parameters': {'use_sim_time': False, 'fast_mode': True, 'rsi_config': RSI_CONFIG,
-                            'correction_mode': 'relative',
-                            'start_pose': [float(v) for v in start.to_kuka()]}},
-            {'name': 'rsi_bridge', 'executable': 'rsi_bridge', 'required': True,
-             'parameters': {'rsi_config': RSI_CONFIG, 'correction_mode': 'relative'}}]
-    nodes += [{'name': n, 'executable': n, 'required': True}
-              for n in ('sim_camera', 'sim_welder', 'qr_localizer', 'touch_sensing')]
+def graph_file(tmp_path, start: Pose) -> str:
+    nodes = [
+        {'name': 'sim_cell', 'executable': 'sim_cell', 'required': True,
+         'parameters': {'use_sim_time': False, 'fast_mode': True, 'rsi_config': RSI_CONFIG,
+                        'correction_mode': 'relative',
+                        'start_pose': [float(v) for v in start.to_kuka()],
+                        'profiler.transfer_on_start': False}},      # no scans here
+        {'name': 'rsi_bridge', 'executable': 'rsi_bridge', 'required': True,
+         'parameters': {'rsi_config': RSI_CONFIG, 'correction_mode': 'relative'}},
+        {'name': 'qr_localizer', 'executable': 'qr_localizer', 'required': True,
+         'parameters': {'camera_trigger_service': '/camera/trigger'}},
+        {'name': 'touch_sensing', 'executable': 'touch_sensing', 'required': True}]
     graph = {
         'graph': 'localization_sim',
         'parameters': {'use_sim_time': True, 'scene_file': str(SCENE), 'seed': -1},
-        'ready': {'topics': ['/clock', '/rsi/tcp_pose'] if rsi else [],
-                  'services': ['/localization/localize'],
-                  'actions': ['/touch_sensing/touch_sense'] + (['/rsi/move_linear'] if rsi
-                                                               else [])},
+        'ready': {'topics': ['/clock', '/rsi/tcp_pose'],
+                  'services': ['/localization/localize', '/camera/trigger'],
+                  'actions': ['/touch_sensing/touch_sense', '/rsi/move_linear']},
         'nodes': nodes,
     }
     path = tmp_path / 'graph.yaml'
     path.write_text(yaml.safe_dump(graph, sort_keys=False))
     return str(path)
-
-
-class FakeRobot(Node):
-    """Stands in for sim_robot + rsi_bridge: the sim clock, the TCP pose, linear moves."""
-
-    def __init__(self, start: Pose, context: Context) -> None:
-        super().__init__('fake_robot', context=context)
-        self.pose = start
-        self.sim_time_s = 1.0
-        self.lock = threading.Lock()
-        group = ReentrantCallbackGroup()
-        self.clock_pub = self.create_publisher(Clock, '/clock', 10)
-        self.true_pub = self.create_publisher(PoseStamped, '/sim/tcp_pose_true', STATE_QOS)
-        self.pose_pub = self.create_publisher(PoseStamped, '/rsi/tcp_pose', STATE_QOS)
-        self.create_timer(0.005, self.tick, callback_group=group)
-        ActionServer(self, MoveLinear, '/rsi/move_linear', self.execute, callback_group=group)
-
-    def tick(self) -> None:
-        with self.lock:
-            self.sim_time_s += 0.005
-            stamp = seconds_to_stamp(self.sim_time_s)
-            pose = self.pose
-        self.clock_pub.publish(Clock(clock=stamp))
-        self.true_pub.publish(pose_to_stamped(pose, 'base', stamp))
-        self.pose_pub.publish(pose_to_stamped(pose, 'base', stamp))
-
-    def execute(self, goal_handle):
-        target = msg_to_pose(goal_handle.request.target.pose)
-        start = self.pose
-        steps = max(int(np.linalg.norm(target.position_mm - start.position_mm) / 1.0), 5)
-        for k in range(1, steps + 1):
-            f = k / steps
-            with self.lock:
-                self.pose = Pose((1 - f) * start.position_mm + f * target.position_mm,
-                                 target.quaternion_xyzw)
-            time.sleep(0.005)
-        time.sleep(0.05)
-        goal_handle.succeed()
-        result = MoveLinear.Result(success=True, message='reached')
-        result.final_pose = pose_to_stamped(target, 'base', seconds_to_stamp(self.sim_time_s))
-        return result
 
 
 def wait_for(future, timeout_s):
@@ -135,9 +84,8 @@ def wait_for(future, timeout_s):
     return future.result()
 
 
-@pytest.fixture(params=['fake_robot', 'rsi'])
-def cell(request, tmp_path, ros_domain_id):
-    rsi = request.param == 'rsi'
+@pytest.fixture
+def cell(tmp_path, ros_domain_id):
     scene = load_scene(SCENE)
     start = overview_pose(scene)
     context = Context()
@@ -145,11 +93,9 @@ def cell(request, tmp_path, ros_domain_id):
     node = Node('localization_sim_test', context=context)
     executor = MultiThreadedExecutor(num_threads=6, context=context)
     executor.add_node(node)
-    if not rsi:
-        executor.add_node(FakeRobot(start, context))
     thread = threading.Thread(target=executor.spin, daemon=True)
     thread.start()
-    supervisor = Supervisor(graph_file(tmp_path, start, rsi), log_dir=tmp_path / 'logs',
+    supervisor = Supervisor(graph_file(tmp_path, start), log_dir=tmp_path / 'logs',
                             output=None, env=child_env())
     try:
         with supervisor:

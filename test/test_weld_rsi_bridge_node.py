@@ -1,7 +1,8 @@
-"""rsi_bridge and sim_robot as ROS 2 nodes: the action, the correction topic, stop, a stalled executor.
+"""rsi_bridge and sim_cell as ROS 2 nodes: the action, the correction topic, stop, a stalled executor.
 
-One test runs both nodes in this process (fast mode); one runs sim_robot in
-another process (real time), as on a cell.
+One test runs both nodes in this process (fast mode); one runs sim_cell in
+another process (real time), as on a cell. The true TCP is read from
+sim_cell's ``/sim/tcp_pose_true`` (published for the record) and its controller.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from weld_core.qos import COMMAND_QOS, LATCHED_QOS, STATE_QOS
 from weld_interfaces.action import MoveLinear
 from weld_interfaces.msg import PoseCorrection, RobotState
 from weld_rsi_bridge.rsi_bridge_node import RsiBridgeNode
-from weld_sim.sim_robot_node import SimRobotNode
+from weld_sim.sim_cell_node import SimCellNode
 
 from conftest import REPO_ROOT, child_env
 
@@ -109,7 +110,7 @@ def test_nodes_in_process_fast_mode(ros_context):
     bridge = RsiBridgeNode(context=ros_context, parameter_overrides=[
         Parameter('rsi_config', value=config_path('relative')), Parameter('port', value=0),
         Parameter('bind_ip', value='127.0.0.1'), Parameter('robot_ip', value='127.0.0.1')])
-    sim = SimRobotNode(context=ros_context, parameter_overrides=[
+    sim = SimCellNode(context=ros_context, parameter_overrides=[
         Parameter('rsi_config', value=config_path('relative')), Parameter('fast_mode', value=True),
         Parameter('pc_ip', value='127.0.0.1'), Parameter('pc_port', value=bridge.server.port),
         Parameter('max_real_time_factor', value=10.0)])
@@ -206,13 +207,13 @@ def test_nodes_in_process_fast_mode(ros_context):
             node.destroy_node()
 
 
-def test_sim_robot_in_another_process_real_time(ros_context):
+def test_sim_cell_in_another_process_real_time(ros_context):
     bridge = RsiBridgeNode(context=ros_context, parameter_overrides=[
         Parameter('rsi_config', value=config_path('absolute')),
         Parameter('correction_mode', value='absolute'), Parameter('port', value=0),
         Parameter('bind_ip', value='127.0.0.1')])
     process = subprocess.Popen(
-        [sys.executable, '-m', 'weld_sim.sim_robot_node', '--ros-args',
+        [sys.executable, '-m', 'weld_sim.sim_cell_node', '--ros-args',
          '-p', f'rsi_config:={config_path("absolute")}', '-p', 'correction_mode:=absolute',
          '-p', 'pc_ip:=127.0.0.1', '-p', f'pc_port:={bridge.server.port}'],
         env=child_env(), cwd=str(REPO_ROOT), stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
@@ -222,7 +223,7 @@ def test_sim_robot_in_another_process_real_time(ros_context):
         deadline = time.monotonic() + 20
         while (client.truth is None or not bridge.server.connected) and time.monotonic() < deadline:
             time.sleep(0.05)
-        assert bridge.server.connected, 'sim_robot never connected'
+        assert bridge.server.connected, 'sim_cell never connected'
         target = (360.0, 215.0, 150.0, 0.0, 90.0, 0.0)
         result = client.goal(target, speed_m_s=0.02)
         assert result.success, result.message

@@ -1,4 +1,8 @@
-"""The fast-mode lockstep: PaceGate, and the controller loop waiting on it."""
+"""The fast-mode lockstep: PaceGate, AnsweredStream, and the controller loop waiting on it.
+
+sim_cell holds sim time for its samples' consumers: the profiles' (within a lead of the
+oldest profile not answered) and the camera's rendering; the gate takes any number of them.
+"""
 import socket
 import threading
 import time
@@ -6,7 +10,7 @@ import time
 import pytest
 
 from weld_rsi_bridge.protocol import parse_datagram
-from weld_sim.pacing import PaceGate
+from weld_sim.pacing import AnsweredStream, PaceGate
 from weld_sim.rsi_robot import RsiRobot, RsiRobotLoop
 
 from test_weld_sim_robot_udp import START, config, sen
@@ -15,27 +19,27 @@ from test_weld_sim_robot_udp import START, config, sen
 def test_a_cycle_runs_only_within_every_horizon():
     gate = PaceGate(timeout_s=5.0)
     assert gate.allows(100.0, wall_s=0.0)            # nobody paces: free running
-    gate.update('sim_profiler', 10.0, wall_s=0.0)
-    gate.update('sim_camera', 12.0, wall_s=0.0)
-    assert gate.sources == ('sim_camera', 'sim_profiler')
+    gate.update('profile consumer', 10.0, wall_s=0.0)
+    gate.update('another consumer', 12.0, wall_s=0.0)
+    assert gate.sources == ('another consumer', 'profile consumer')
     assert gate.allows(10.0, wall_s=1.0)
-    assert not gate.allows(10.004, wall_s=1.0)       # the profiler is behind
-    gate.update('sim_profiler', 20.0, wall_s=1.0)
+    assert not gate.allows(10.004, wall_s=1.0)       # the profile consumer is behind
+    gate.update('profile consumer', 20.0, wall_s=1.0)
     assert gate.allows(11.0, wall_s=1.0)
-    assert not gate.allows(12.5, wall_s=1.0)         # now the camera is
-    gate.update('sim_camera', 0.0, wall_s=1.0)       # its transfer stopped: released
-    assert gate.sources == ('sim_profiler',)
+    assert not gate.allows(12.5, wall_s=1.0)         # now the other one is
+    gate.update('another consumer', 0.0, wall_s=1.0)   # its transfer stopped: released
+    assert gate.sources == ('profile consumer',)
     assert gate.allows(19.9, wall_s=1.0)
     assert gate.dropped == []
 
 
 def test_a_silent_source_is_dropped_after_the_timeout():
     gate = PaceGate(timeout_s=2.0)
-    gate.update('sim_profiler', 10.0, wall_s=0.0)
+    gate.update('profile consumer', 10.0, wall_s=0.0)
     assert not gate.allows(11.0, wall_s=1.9)
     assert gate.allows(11.0, wall_s=2.1)             # it crashed: the sim goes on
-    assert gate.dropped == ['sim_profiler'] and gate.sources == ()
-    gate.update('sim_profiler', 12.0, wall_s=3.0)    # and it joins again
+    assert gate.dropped == ['profile consumer'] and gate.sources == ()
+    gate.update('profile consumer', 12.0, wall_s=3.0)    # and it joins again
     assert not gate.allows(12.5, wall_s=3.0)
 
 
@@ -103,11 +107,11 @@ def test_a_waiting_controller_wakes_when_the_silent_source_is_dropped():
 
 def test_the_sources_behind_a_cycle_are_named():
     gate = PaceGate(timeout_s=60.0)
-    gate.update('sim_profiler', 10.0, wall_s=time.monotonic())
-    gate.update('sim_welder', 12.0, wall_s=time.monotonic())
+    gate.update('profile consumer', 10.0, wall_s=time.monotonic())
+    gate.update('second consumer', 12.0, wall_s=time.monotonic())
     assert gate.behind(9.0) == ()
-    assert gate.behind(11.0) == ('sim_profiler',)
-    assert gate.behind(13.0) == ('sim_profiler', 'sim_welder')
+    assert gate.behind(11.0) == ('profile consumer',)
+    assert gate.behind(13.0) == ('profile consumer', 'second consumer')
 
 
 def test_a_long_hold_is_reported_with_the_source_that_held_it():
@@ -129,3 +133,34 @@ def test_a_long_hold_is_reported_with_the_source_that_held_it():
     finally:
         loop.stop()
         pc.close()
+
+
+def test_an_answered_stream_holds_sim_time_within_its_lead_of_the_oldest_open_sample():
+    gate = PaceGate(timeout_s=100.0)
+    stream = AnsweredStream(gate, 'profile consumer', lead_s=1.0, max_open=50)
+    period = 0.04
+    stream.published(10.0, period)
+    assert gate.allows(11.0, wall_s=time.monotonic())
+    assert not gate.allows(11.01, wall_s=time.monotonic())
+    stream.published(10.04, period)              # the oldest open sample still holds it
+    assert not gate.allows(11.01, wall_s=time.monotonic())
+    stream.answered(10.0, period)                # the next one is the oldest open now
+    assert gate.allows(11.04, wall_s=time.monotonic())
+    assert not gate.allows(11.05, wall_s=time.monotonic())
+    stream.answered(10.04, period)               # everything answered: nothing holds it
+    assert gate.sources == () and gate.allows(1e6, wall_s=time.monotonic())
+    stream.answered(10.08, period)               # an answer for nothing open changes nothing
+    assert gate.sources == ()
+
+
+def test_an_answered_stream_keeps_at_most_max_open_samples_in_flight():
+    # 100 Hz profiles into a queue of 100: a 1 s lead would fill it; 50 periods bound it
+    gate = PaceGate(timeout_s=100.0)
+    stream = AnsweredStream(gate, 'profile consumer', lead_s=1.0, max_open=50)
+    stream.published(10.0, 0.01)
+    assert gate.allows(10.5, wall_s=time.monotonic())
+    assert not gate.allows(10.51, wall_s=time.monotonic())
+    stream.release()
+    assert gate.sources == ()
+    with pytest.raises(ValueError, match='lead_s'):
+        AnsweredStream(gate, 'x', lead_s=0.0)

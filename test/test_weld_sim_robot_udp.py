@@ -1,4 +1,4 @@
-"""sim_robot's RSI controller with a hand-written PC client over UDP.
+"""The simulated controller's RSI side with a hand-written PC client over UDP.
 
 Shows the exact XML it sends, IPOC handling, relative and absolute
 corrections, Delay counting, HOLDON, the stop after Timeout (KSS29002), the
@@ -183,6 +183,31 @@ def test_fast_mode_waits_for_the_first_reply_before_counting_late():
         while d.ipoc == first.ipoc:         # the first datagram, resent until answered
             _, d = pc.receive()
         assert d.ipoc == first.ipoc + 4 and int(d.values['Delay.D']) == 0
+        assert np.allclose(frame(d)[:3], [350.1, 200.0, 150.0], atol=1e-6)
+    finally:
+        pc.close()
+
+
+def test_fast_mode_holds_sim_time_for_a_slow_pc_instead_of_counting_late():
+    # a PC that misses the reply window (a loaded machine) gets the same datagram again:
+    # no late cycle, no Delay, the correction applied once, sim time held meanwhile
+    pc = Pc('relative')
+    try:
+        _, d = pc.receive()
+        pc.answer(sen(d.ipoc))
+        _, d = pc.receive()
+        while d.ipoc == pc.robot.ipoc - 4:      # resends of the first, answered cycle
+            _, d = pc.receive()
+        slow = d.ipoc
+        sim_before = pc.robot.sim_time_s
+        _, again = pc.receive()                 # not answered within 0.3 s: resent
+        assert again.ipoc == slow and pc.robot.sim_time_s == sim_before
+        pc.answer(sen(slow, x=0.1))
+        _, d = pc.receive()
+        while d.ipoc == slow:
+            _, d = pc.receive()
+        assert d.ipoc == slow + 4 and int(d.values['Delay.D']) == 0
+        assert pc.loop.late_cycles == 0 and pc.robot.delay == 0
         assert np.allclose(frame(d)[:3], [350.1, 200.0, 150.0], atol=1e-6)
     finally:
         pc.close()

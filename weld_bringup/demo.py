@@ -110,7 +110,7 @@ def run_job(options: DemoOptions, say=print) -> tuple[int, Path]:
     rsi_port = free_udp_port()
     overrides = {'scene_file': str(options.scene_file),
                  # a port of its own, so that a second cell on this machine cannot clash
-                 'rsi_bridge.port': rsi_port, 'sim_robot.pc_port': rsi_port,
+                 'rsi_bridge.port': rsi_port, 'sim_cell.pc_port': rsi_port,
                  'sequencer.procedure_file': str(options.procedure_file),
                  'multipass_planner.procedure_file': str(options.procedure_file)}
     overrides.update(dict(options.overrides))

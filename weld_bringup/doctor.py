@@ -66,7 +66,7 @@ class Check:
 
     Attributes:
         category: ``node``, ``topic``, ``calibration`` or ``rsi``.
-        name: What was checked (``/sim_robot``, ``/rsi/tcp_pose``, a file name).
+        name: What was checked (``/sim_cell``, ``/rsi/tcp_pose``, a file name).
         status: ``ok``, ``warn``, ``fail`` or ``skip``.
         detail: What was found (the problem when not ok).
         hint: What to do about it (empty when ok).
@@ -143,7 +143,7 @@ def check_nodes(graph: GraphSpec, running: Iterable[str]) -> list[Check]:
 
     Args:
         graph: The graph description.
-        running: Fully qualified names of the nodes seen (``/sim_robot``).
+        running: Fully qualified names of the nodes seen (``/sim_cell``).
     """
     seen = set(running)
     checks = []
@@ -175,7 +175,7 @@ class TopicExpectation:
         clock: Clock of the rate: ``ros`` (graph time) or ``wall``.
         node: The graph node that publishes it ('' for a device driver
             outside the graph).
-        why: Where the expectation comes from (``sim_profiler.rate_hz = 25``).
+        why: Where the expectation comes from (``sim_cell: profiler.rate_hz = 25``).
     """
 
     topic: str
@@ -196,21 +196,27 @@ _Rule = tuple[str, tuple[str, ...],
 
 
 def _rate_param(name: str, clock: str = ROS_CLOCK, on_demand_if: str | None = None,
-                on_demand_when: bool = True):
+                on_demand_when: bool = True, zero_on_demand: bool = False):
+    """A rate given by parameter ``name``, Hz; on demand while ``on_demand_if`` is
+    ``on_demand_when``, or (``zero_on_demand``) while the rate is 0 or unset."""
     def rule(p: Mapping[str, Any]):
         if on_demand_if is not None and bool(p.get(on_demand_if)) == on_demand_when:
             return ON_DEMAND, None, clock, f'{on_demand_if} = {p.get(on_demand_if)}'
+        if zero_on_demand and not p.get(name):
+            return ON_DEMAND, None, clock, f'{name} = {p.get(name, 0)}'
         if p.get(name) is None:
             return ON_DEMAND, None, clock, f'{name} unknown'
         return RATE, float(p[name]), clock, f'{name} = {p[name]:g}'
     return rule
 
 
-def _per_cycles(name: str, clock: str = ROS_CLOCK, only_if: str | None = None):
+def _per_cycles(name: str, clock: str = ROS_CLOCK, only_if: str | None = None,
+                default: int = 1):
+    """Every ``name`` RSI cycles (``default`` where the parameter is unset)."""
     def rule(p: Mapping[str, Any]):
         if only_if is not None and not p.get(only_if):
             return None, None, clock, f'{only_if} = {p.get(only_if)}'   # not published
-        every = int(p.get(name) or 1)
+        every = int(p.get(name) or default)
         cycle = _rsi_cycle_ms(p)
         return RATE, 1000.0 / (cycle * every), clock, f'{cycle:g} ms cycle / {name} = {every}'
     return rule
@@ -222,28 +228,26 @@ def _fixed(kind: str, rate_hz: float | None = None, clock: str = ROS_CLOCK, why:
 
 #: The topics each executable of the package publishes, and how their rates
 #: follow from its parameters. RSI-cycle topics run on the robot's cycles:
-#: graph time (IPOC / sim time in fast mode, wall clock on a real cell).
+#: graph time (IPOC / sim time in fast mode, wall clock on a real cell); so do
+#: sim_cell's devices, which sample its world at the cycles' instants.
 PUBLISHED_TOPICS: dict[str, tuple[_Rule, ...]] = {
-    'sim_robot': (
+    'sim_cell': (
         ('/clock', ('fast_mode', 'cycle_ms', 'clock_every_n_cycles'),
          _per_cycles('clock_every_n_cycles', only_if='fast_mode')),
         ('/sim/tcp_pose_true', ('cycle_ms', 'pose_every_n_cycles'),
-         _per_cycles('pose_every_n_cycles')),
+         _per_cycles('pose_every_n_cycles', default=10)),
         ('/sim/rsi_status', (), _fixed(LATCHED, why='latched, 5 Hz')),
-    ),
-    'sim_camera': (
-        ('/camera/image_raw', ('rate_hz', 'trigger_mode'),
-         _rate_param('rate_hz', on_demand_if='trigger_mode')),
-        ('/camera/camera_info', ('rate_hz', 'trigger_mode'),
-         _rate_param('rate_hz', on_demand_if='trigger_mode')),
-    ),
-    'sim_profiler': (
-        ('/scancontrol_pointcloud', ('rate_hz', 'transfer_on_start'),
-         _rate_param('rate_hz', on_demand_if='transfer_on_start', on_demand_when=False)),
-    ),
-    'sim_welder': (
-        ('/welder/state', ('state_rate_hz',), _rate_param('state_rate_hz')),
+        ('/camera/image_raw', ('camera.rate_hz',),
+         _rate_param('camera.rate_hz', zero_on_demand=True)),
+        ('/camera/camera_info', ('camera.rate_hz',),
+         _rate_param('camera.rate_hz', zero_on_demand=True)),
+        ('/scancontrol_pointcloud', ('profiler.rate_hz', 'profiler.transfer_on_start'),
+         _rate_param('profiler.rate_hz', on_demand_if='profiler.transfer_on_start',
+                     on_demand_when=False)),
+        ('/welder/state', ('cycle_ms', 'welder.state_every_n_cycles'),
+         _per_cycles('welder.state_every_n_cycles', default=25)),
         ('/sim/ground_truth', (), _fixed(LATCHED, why='latched scene truth')),
+        ('/sim/deposits', (), _fixed(LATCHED, why='latched deposits')),
     ),
     'rsi_bridge': (
         ('/rsi/tcp_pose', ('cycle_ms', 'pose_publish_every_n'),
@@ -276,7 +280,7 @@ def parameters_needed(graph: GraphSpec) -> dict[str, tuple[str, ...]]:
         names |= set(CALIBRATION_PARAMETERS.get(spec.executable, {}))
         if spec.executable == 'rsi_bridge':
             names |= {'port', 'correction_mode'}
-        if spec.executable == 'sim_robot':
+        if spec.executable == 'sim_cell':
             names |= {'pc_port', 'correction_mode'}
         if names:
             needed[spec.name] = tuple(sorted(names))
@@ -449,7 +453,7 @@ def check_topic(expectation: TopicExpectation, observation: TopicObservation,
             return Check('topic', e.topic, FAIL,
                          f'graph time not advancing: {o.messages} message(s) while /clock '
                          'stood still',
-                         'with use_sim_time the graph needs /clock (sim_robot in fast mode)')
+                         'with use_sim_time the graph needs /clock (sim_cell in fast mode)')
         return Check('topic', e.topic, FAIL,
                      f'slow: {o.messages} message in {o.window_s:.1f} s ({e.rate_hz:g} Hz '
                      f'expected)', f'{publisher}; ' + _silent_hint(e))
@@ -479,11 +483,10 @@ def _silent_hint(e: TopicExpectation) -> str:
 
 #: File parameters of the package's nodes and the kind of file each names.
 CALIBRATION_PARAMETERS: dict[str, dict[str, str]] = {
-    'sim_camera': {'camera_info_file': 'camera_info'},
+    'sim_cell': {'camera.camera_info_file': 'camera_info', 'rsi_config': 'rsi_config'},
     'qr_localizer': {'hand_eye_file': 'hand_eye'},
     'laser_profiler': {'hand_laser_file': 'hand_laser'},
     'rsi_bridge': {'rsi_config': 'rsi_config'},
-    'sim_robot': {'rsi_config': 'rsi_config'},
 }
 
 #: The nodes' documented defaults, relative to the config folder.
@@ -737,7 +740,7 @@ def check_rsi_config(path: str | Path, bridge_port: int | None = None,
         path: The file the bridge reads (``rsi_bridge.rsi_config``).
         bridge_port: The bridge's ``port`` parameter (-1 or None: the file's PORT).
         controller_port: Where the controller sends (its own config's PORT, or
-            ``sim_robot.pc_port``); None: the file's PORT (the same file is
+            ``sim_cell.pc_port``); None: the file's PORT (the same file is
             installed on the controller).
         mode: The bridge's ``correction_mode`` (for the HOLDON warnings).
         controller_what: How to name the controller side in messages.
@@ -951,8 +954,9 @@ def calibration_files(graph: GraphSpec, parameters: Mapping[str, Mapping[str, An
     file; unset, the node's default in the graph's config folder. An empty
     value means the node uses inline parameters instead (not listed). On a
     real cell the camera driver is outside the graph: when ``qr_localizer``
-    runs without ``sim_camera``, ``<config>/cell/camera_info.yaml`` (the file
-    given to the driver) is checked too.
+    runs without ``sim_cell`` (whose camera publishes the intrinsics),
+    ``<config>/cell/camera_info.yaml`` (the file given to the driver) is
+    checked too.
     """
     config = config_root(graph.source) if graph.source else Path.cwd()
     files: dict[tuple[str, Path, str], CalibrationFile] = {}
@@ -967,7 +971,7 @@ def calibration_files(graph: GraphSpec, parameters: Mapping[str, Mapping[str, An
                 path = graph.source.resolve().parent / path
             key = (kind, path, spec.name if kind == 'rsi_config' else '')
             files.setdefault(key, CalibrationFile(kind, path, spec.name, parameter))
-    if 'qr_localizer' in executables and 'sim_camera' not in executables:
+    if 'qr_localizer' in executables and 'sim_cell' not in executables:
         path = config / DEFAULT_FILES['camera_info']
         files.setdefault(('camera_info', path, ''),
                          CalibrationFile('camera_info', path, 'camera driver', 'camera_info_url'))
@@ -982,11 +986,11 @@ def check_calibration_files(files: Sequence[CalibrationFile],
 
     RSI configs are checked against the bridge's ``port`` and the controller
     side: ``controller_config`` (a copy of the controller's own file) when
-    given, else ``sim_robot``'s ``pc_port`` / config in a simulated graph,
+    given, else ``sim_cell``'s ``pc_port`` / config in a simulated graph,
     else the bridge's file itself (it is installed on the controller).
     """
     bridge = next((n for n in graph.nodes if n.executable == 'rsi_bridge'), None)
-    robot = next((n for n in graph.nodes if n.executable == 'sim_robot'), None)
+    robot = next((n for n in graph.nodes if n.executable == 'sim_cell'), None)
     bridge_params = parameters.get(bridge.name, {}) if bridge else {}
     robot_params = parameters.get(robot.name, {}) if robot else {}
     checks = []

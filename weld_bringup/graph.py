@@ -16,11 +16,11 @@ actions on a full ROS install. Format::
       services: [/planner/plan]
       actions: [/rsi/move_linear]
     nodes:
-      - name: sim_robot                 # ROS node name (unique)
-        executable: sim_robot           # a console script of the package
+      - name: sim_cell                  # ROS node name (unique)
+        executable: sim_cell            # a console script of the package
         namespace: ''                   # optional
-        parameter_files: [$(config)/params/sim_robot.yaml]
-        parameters: {fast_mode: true, use_sim_time: false}
+        parameter_files: [$(config)/params/sim_cell.yaml]
+        parameters: {fast_mode: true, use_sim_time: false, profiler.rate_hz: 25.0}
         remappings: {/rsi/tcp_pose: /robot/tcp_pose}
         env: {}
         required: true                  # its exit stops the graph
@@ -32,6 +32,9 @@ actions on a full ROS install. Format::
 folder); ``$(env NAME)`` is an environment variable; other relative paths
 are relative to the graph file. Parameters are applied in the order
 graph-wide, parameter files, the node's inline parameters: later wins.
+Parameter names may hold dots (``profiler.rate_hz``: a flat name, not a
+nested mapping); an override ``node.param`` splits at the first dot, so
+``sim_cell.profiler.rate_hz:=20`` sets ``profiler.rate_hz`` of ``sim_cell``.
 
 Pure module: no rclpy.
 """
@@ -109,7 +112,7 @@ class NodeSpec:
 
     @property
     def fqn(self) -> str:
-        """Fully qualified node name, e.g. ``/sim_robot``."""
+        """Fully qualified node name, e.g. ``/sim_cell``."""
         namespace = '/' + self.namespace.strip('/') if self.namespace.strip('/') else ''
         return f'{namespace}/{self.name}'
 
@@ -240,7 +243,7 @@ def _parse_node(data: Any, index: int, prefix: str, config: Path, base: Path,
                          f'(fields: {", ".join(sorted(_NODE_KEYS))})')
     executable = node.get('executable')
     if not isinstance(executable, str) or not executable:
-        raise GraphError(f'{where}.executable: missing (a console script, e.g. sim_robot)')
+        raise GraphError(f'{where}.executable: missing (a console script, e.g. sim_cell)')
     if executables is not None and executable not in executables:
         raise GraphError(f'{where}.executable: unknown executable {executable!r} '
                          f'(known: {", ".join(sorted(executables))})')

@@ -49,9 +49,8 @@ PROCEDURE = 'config/wps/paper_table_3_8.yaml'
 CAPTURE_POSE = [361.0, 149.0, 10.0, 0.0, 89.0, 0.0]
 COMPRESSION = 'zstd'
 _WRITER = {'compression': COMPRESSION, 'split_s': 1e6, 'chunk_bytes': 4 * 2**20}
-_ALL_NODES = ('sim_robot', 'sim_camera', 'sim_profiler', 'sim_welder', 'rsi_bridge',
-              'qr_localizer', 'touch_sensing', 'laser_profiler', 'angle_compensation',
-              'multipass_planner', 'sequencer')
+_ALL_NODES = ('sim_cell', 'rsi_bridge', 'qr_localizer', 'touch_sensing', 'laser_profiler',
+              'angle_compensation', 'multipass_planner', 'sequencer')
 
 SEAM_SCAN_TOPICS = ['/clock', '/rsi/tcp_pose', '/scancontrol_pointcloud']
 LOCALIZATION_TOPICS = ['/clock', '/rsi/tcp_pose', '/camera/camera_info', '/camera/image_raw']
@@ -118,7 +117,7 @@ class _LiveGraph:
         from weld_bringup.supervisor import Supervisor
 
         port = _free_port()
-        values = {'scene_file': str(SCENE), 'rsi_bridge.port': port, 'sim_robot.pc_port': port}
+        values = {'scene_file': str(SCENE), 'rsi_bridge.port': port, 'sim_cell.pc_port': port}
         values.update(overrides)
         self.supervisor = Supervisor(GRAPH, overrides=values, log_dir=log_dir,
                                      skip=[n for n in _ALL_NODES if n not in keep], output=None)
@@ -201,8 +200,9 @@ def record_seam_scan(bags_dir: Path, work: Path, say: Callable[[str], None]) -> 
     goal = ScanSeam.Goal(joint_sequence=joint.sequence, seam_frame=pose_to_msg(origin),
                          scan_length=goal_in['scan_length_mm'] * 1e-3,
                          speed=goal_in['speed_mm_s'] * 1e-3, profile_spacing=1e-3)
-    keep = ('sim_robot', 'sim_profiler', 'sim_welder', 'rsi_bridge', 'laser_profiler')
-    with _LiveGraph(keep, {'sim_profiler.rate_hz': 20.0}, work / 'logs_seam_scan', say) as graph:
+    keep = ('sim_cell', 'rsi_bridge', 'laser_profiler')
+    with _LiveGraph(keep, {'sim_cell.profiler.rate_hz': 20.0}, work / 'logs_seam_scan',
+                    say) as graph:
         graph.wait_ready(topics=['/clock', '/rsi/tcp_pose'], actions=['/laser/scan_seam'])
         # park the torch 20 mm above the scan start first, so the recording holds the
         # scan and a short approach, not a long turn of the wrist
@@ -272,7 +272,7 @@ def binned_camera(work: Path, factor: int = 2) -> tuple[Path, Path]:
     maps the principal point as pixel centres do: ``(c + 0.5) / f - 0.5``.
 
     Returns:
-        (truth dir for sim_camera's cell_truth_dir, nominal camera_info.yaml).
+        (truth dir for sim_cell's cell_truth_dir, nominal camera_info.yaml).
     """
     def scaled(path: Path) -> dict:
         data = yaml.safe_load(path.read_text(encoding='utf-8'))
@@ -307,9 +307,10 @@ def record_localization(bags_dir: Path, work: Path,
     from weld_bringup.replay import joint_location_dict
 
     truth_dir, nominal = binned_camera(work)
-    keep = ('sim_robot', 'sim_camera', 'sim_welder', 'rsi_bridge', 'qr_localizer')
-    overrides = {'sim_camera.cell_truth_dir': str(truth_dir),
-                 'sim_camera.camera_info_file': str(nominal)}
+    keep = ('sim_cell', 'rsi_bridge', 'qr_localizer')
+    # the whole cell renders from the binned truth (a copy of sim_truth but for the camera)
+    overrides = {'sim_cell.cell_truth_dir': str(truth_dir),
+                 'sim_cell.camera.camera_info_file': str(nominal)}
     with _LiveGraph(keep, overrides, work / 'logs_localization', say) as graph:
         graph.wait_ready(topics=['/clock', '/rsi/tcp_pose'], services=['/localization/localize'],
                          actions=['/rsi/move_linear'])

@@ -96,7 +96,7 @@ def _parameters() -> list[Param]:
               'scheduling); needs CAP_SYS_NICE or an rtprio limit, else it runs normally and '
               'logs so', 0, 99, read_only=True),
         Param('stamp_from_ipoc', False, 'stamp messages with IPOC / 1000 s instead of the node '
-              "clock: in fast mode sim_robot's IPOC is its sim time in ms, so the bridge needs "
+              "clock: in fast mode the simulated controller's IPOC is its sim time in ms, so the bridge needs "
               'no /clock subscription (run it with use_sim_time false)', read_only=True),
         Param('state_rate_hz', 20.0, 'rate of /rsi/state, Hz (wall clock)', 0.1, 250.0,
               read_only=True),

@@ -1,8 +1,9 @@
-"""The simulated welding cell: scene, calibration truth, camera, profiler and welder.
+"""The simulated welding cell: one world (scene, deposits, true TCP) and one clock.
 
 Pure modules (no rclpy): :mod:`scene`, :mod:`calibration`, :mod:`workpiece`,
-:mod:`welder_model`, :mod:`profiler_model`, :mod:`camera_model`. One node per
-device: ``sim_camera_node``, ``sim_profiler_node``, ``sim_welder_node``
-(``sim_robot_node`` and ``rsi_robot`` are the RSI side). Ground truth is for
-tests and benchmarks only, never for the algorithms.
+:mod:`welder_model`, :mod:`profiler_model`, :mod:`camera_model`,
+:mod:`rsi_robot` (the controller's RSI side), :mod:`pacing` and
+:mod:`cell_world` (the world every device model samples). One node,
+``sim_cell_node``. Ground truth is for the record, tests and benchmarks, never
+for the algorithms.
 """

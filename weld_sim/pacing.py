@@ -1,23 +1,21 @@
-"""Lockstep of the fast-mode simulation: sim time waits for the simulated sensors (pure).
+"""Sim time that waits for its consumers (pure).
 
 In fast mode the simulated controller runs its RSI cycles as fast as the
-bridge answers, so sim time may outrun a simulated sensor that renders from
-it: on a loaded machine the simulated profiler then renders a profile every
-few simulated centimetres instead of every 0.2 mm, and the scan looks as if
-profiles were lost on the way (a real scanCONTROL never falls behind the
-robot). A sensor therefore publishes a *horizon* on ``/sim/pace``: the sim
-time up to which it can follow (what it has processed, plus a lead). The
-controller starts a cycle only while its sim time is within every active
-horizon.
+bridge answers; a consumer of the simulated sensors (laser_profiler on the
+profiles) may fall behind on a loaded machine, and its queue would then lose
+samples that a real sensor's consumer keeps up with. Each such source holds a
+*horizon*: the sim time up to which the cell may run. The controller starts a
+cycle only while its sim time is within every horizon.
 
-A source releases the gate with a zero horizon (e.g. the profiler when its
-transfer stops). A source that falls silent while holding the gate for
-``timeout_s`` of wall time is dropped, so a crashed sensor stalls the
-simulation for a bounded time only; it joins again with its next horizon.
+A source releases the gate with a zero horizon. A source that holds the gate
+for ``timeout_s`` of wall time without a new horizon is dropped, so a crashed
+consumer stalls the simulation for a bounded time only; it joins again with
+its next horizon.
 """
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from dataclasses import dataclass
@@ -131,34 +129,61 @@ class PaceGate:
         return first_drop_s
 
 
-class PaceHorizon:
-    """The horizons one pacing source publishes: what it processed plus a lead.
+class AnsweredStream:
+    """A sample stream whose consumer answers each sample: sim time stays within a lead of it.
 
-    A new horizon is due once it moved a quarter lead past the last one, so
-    the source sends a few messages per lead of sim time, and the controller
-    never reaches a horizon while the source keeps up.
+    Sim time may run at most ``lead_s`` past the oldest sample not answered yet,
+    and at most ``max_open`` sample periods (the consumer's queue must hold what
+    is in flight), where given; with every sample answered nothing holds it. A lost sample
+    holds no longer than the answers of the samples after it. Thread-safe
+    (samples come from the controller's thread, answers from the node's).
 
     Args:
-        lead_s: Sim time the controller may run ahead of what the source has
-            processed, s (0: the source does not pace).
+        gate: The controller's gate.
+        source: The stream's name in the gate.
+        lead_s: Sim time past the oldest open sample, s (> 0).
+        max_open: Most sample periods in flight (None: no such bound).
     """
 
-    def __init__(self, lead_s: float) -> None:
-        if lead_s < 0:
-            raise ValueError(f'pace lead must be >= 0 s, not {lead_s}')
+    def __init__(self, gate: PaceGate, source: str, lead_s: float,
+                 max_open: int | None = None) -> None:
+        if not lead_s > 0 or (max_open is not None and max_open < 1):
+            raise ValueError(f'lead_s={lead_s!r} must be > 0 and max_open={max_open!r} >= 1')
+        self.gate = gate
+        self.source = source
         self.lead_s = float(lead_s)
-        self.published_s = 0.0       # the last horizon published (0: not pacing)
+        self.max_open = max_open
+        self._lock = threading.Lock()
+        self._published_s = -math.inf
+        self._open_s: float | None = None
 
-    def after(self, processed_s: float) -> float | None:
-        """The horizon to publish after processing up to ``processed_s`` (sim s), or None."""
-        horizon_s = processed_s + self.lead_s
-        if self.lead_s > 0 and horizon_s >= self.published_s + 0.25 * self.lead_s:
-            self.published_s = horizon_s
-            return horizon_s
-        return None
+    def _hold(self, open_s: float, period_s: float) -> None:
+        self._open_s = open_s
+        lead_s = self.lead_s if self.max_open is None else \
+            min(self.lead_s, self.max_open * period_s)
+        self.gate.update(self.source, open_s + lead_s, time.monotonic())
 
-    def release(self) -> bool:
-        """Stop pacing; True when a zero horizon must be published to say so."""
-        was_pacing = self.published_s > 0
-        self.published_s = 0.0
-        return was_pacing
+    def published(self, sim_s: float, period_s: float) -> None:
+        """A sample stamped ``sim_s`` went out (the stream's period ``period_s``, s)."""
+        with self._lock:
+            self._published_s = sim_s
+            if self._open_s is None:
+                self._hold(sim_s, period_s)
+
+    def answered(self, sim_s: float, period_s: float) -> None:
+        """The consumer answered the sample stamped ``sim_s``."""
+        with self._lock:
+            if self._open_s is None or sim_s < self._open_s - 1e-9:
+                return
+            if sim_s >= self._published_s - 1e-9:
+                self._open_s = None
+                self.gate.update(self.source, 0.0, time.monotonic())
+            else:
+                self._hold(sim_s + period_s, period_s)
+
+    def release(self) -> None:
+        """Nothing holds sim time any more (the stream stopped, or its consumer left)."""
+        with self._lock:
+            self._open_s = None
+            self._published_s = -math.inf
+            self.gate.update(self.source, 0.0, time.monotonic())

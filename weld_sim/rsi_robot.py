@@ -25,8 +25,9 @@ which under RSI_MOVECORR stays at the start pose. AIPos/ASPos come from
 
 :class:`RsiRobotLoop` runs it over UDP on its own thread: real time (a datagram
 every cycle of wall clock, answered or not) or fast mode (the next datagram as
-soon as the reply is in, with a resend timeout that counts a lost reply late;
-until the first reply the first datagram is resent and nothing counts late).
+soon as the reply is in; a reply slower than the resend timeout has the same
+datagram sent again, so sim time waits for a slow PC, and only a PC silent for
+the link timeout costs late cycles).
 
 Units: mm, deg, s; base frame.
 """
@@ -55,6 +56,7 @@ from weld_sim.pacing import PaceGate
 KSS29002 = 'KSS29002'
 _PACE_WAIT_S = 0.05     # a waiting loop looks at its stop flag this often, s
 _LONG_HOLD_S = 1.0      # a lockstep hold this long (wall s) is reported
+_MAX_CREDIT_S = 0.05    # fast mode: wall time behind the cap that later cycles may make up, s
 
 
 class SimRobotError(WeldError):
@@ -224,6 +226,7 @@ class RsiRobot:
         self.ipoc = int(ipoc_start)
         self.sim_time_s = 0.0
         self.cycles = 0
+        self.moved = True            # whether the last cycle moved the TCP (the first: unknown)
         self._reply: dict | None = None
         self._last_fields: dict = {k: 0.0 for k in holdon}
         self.rotation, self.position_mm = frame_to_rp(start_frame)
@@ -310,14 +313,16 @@ class RsiRobot:
         """Take a PC reply received during the current cycle.
 
         Returns:
-            ``accepted``, ``wrong_ipoc``, ``malformed`` or ``duplicate`` (a second
-            reply in the same cycle is ignored).
+            ``accepted``, ``stale`` (an earlier cycle's IPOC), ``wrong_ipoc`` (any
+            other), ``malformed`` or ``duplicate`` (a second reply in the same
+            cycle is ignored).
         """
         m = self._sen_match(data)
         if m is not None:
             # The layout this config implies, numbers checked by the pattern: no parser needed.
-            if int(m.group(self._sen_ipoc_group)) != self.ipoc:
-                return 'wrong_ipoc'
+            ipoc = int(m.group(self._sen_ipoc_group))
+            if ipoc != self.ipoc:
+                return 'stale' if ipoc < self.ipoc else 'wrong_ipoc'
             if self._reply is not None:
                 return 'duplicate'
             self._reply = {key: float(m.group(g)) for key, g in self._sen_groups}
@@ -334,7 +339,7 @@ class RsiRobot:
         if datagram.type != self.config.sentype:
             return 'malformed'
         if datagram.ipoc != self.ipoc:
-            return 'wrong_ipoc'
+            return 'stale' if datagram.ipoc < self.ipoc else 'wrong_ipoc'
         if self._reply is not None:
             return 'duplicate'
         self._reply = fields
@@ -342,6 +347,7 @@ class RsiRobot:
 
     def end_cycle(self) -> None:
         """Close the cycle: apply the reply (or the late-cycle fallback), check limits, advance."""
+        self.moved = False
         if self.active:
             reply = self._reply
             if reply is None:
@@ -437,6 +443,7 @@ class RsiRobot:
 
     def _moved(self, rotation: np.ndarray, position_mm: np.ndarray) -> None:
         self.rotation, self.position_mm = rotation, position_mm
+        self.moved = True
         self._head = None
         self._since_joints += 1
         if self._since_joints >= self.joints_every_n_cycles:
@@ -456,6 +463,7 @@ class RsiRobotLoop:
     Attributes:
         robot: The controller logic.
         replies, late_cycles, wrong_ipoc, malformed: Counters of what came back.
+        resends: Fast mode: datagrams sent again because the PC's reply was slow.
         events: Messages for the node's log.
     """
 
@@ -463,7 +471,8 @@ class RsiRobotLoop:
                  fast_reply_timeout_s: float = 0.05, max_real_time_factor: float = 0.0,
                  bind_address: tuple[str, int] = ('0.0.0.0', 0),
                  on_cycle: Callable[[RsiRobot], None] | None = None, rt_priority: int = 0,
-                 pace: PaceGate | None = None):
+                 pace: PaceGate | None = None, rest_real_time_factor: float = 0.0,
+                 fast_link_timeout_s: float = 2.0):
         """Open the socket (not yet running).
 
         Args:
@@ -471,8 +480,15 @@ class RsiRobotLoop:
             pc_address: (IP_NUMBER, PORT) of the PC, from the config.
             fast_mode: Next datagram as soon as the reply is in (sim time runs free).
             fast_reply_timeout_s: Fast mode: wall time to wait for a reply before
-                the cycle counts late and the next datagram goes out, s.
+                the datagram is sent again (same IPOC: sim time waits for the PC), s.
             max_real_time_factor: Fast mode: cap of sim time / wall time (0: none).
+            rest_real_time_factor: Fast mode: cap of sim time / wall time while the TCP
+                rests (0: the same as moving). At 1 the graph's latencies between
+                motions (service calls, action round trips) take the sim time they
+                take on a real cell, instead of that time times the speed-up.
+            fast_link_timeout_s: Fast mode: wall time a cycle may go unanswered before
+                it counts late (the PC is gone); the next ones then count late after
+                the reply timeout each, up to the RSI timeout, s.
             bind_address: Local address of the controller's socket.
             on_cycle: Called on the loop thread once per cycle with the state the cycle's
                 datagram reports, right after sending it (publishing overlaps the PC's
@@ -489,16 +505,21 @@ class RsiRobotLoop:
         self.fast_mode = fast_mode
         self.fast_reply_timeout_s = float(fast_reply_timeout_s)
         self.max_real_time_factor = float(max_real_time_factor)
+        self.rest_real_time_factor = float(rest_real_time_factor)
+        self.fast_link_timeout_s = float(fast_link_timeout_s)
         self.on_cycle = on_cycle
         self.rt_priority = int(rt_priority)
         self.pace = pace
         self.replies = 0
         self.late_cycles = 0
+        self.resends = 0            # fast mode: datagrams sent again for a slow PC
         self._sensor_seen = False   # fast mode: no cycle runs before the first reply
         self.wrong_ipoc = 0
         self.malformed = 0
         self.events: list[str] = []
         self._pause_until = 0.0
+        self._sampled_ipoc: int | None = None   # the IPOC on_cycle last saw
+        self._rejected = False      # fast mode: this cycle got a wrong reply (not a stale one)
         self._lock = threading.Lock()      # guards restart() against a cycle in progress
         self._running = threading.Event()
         self._socket = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -561,10 +582,12 @@ class RsiRobotLoop:
         if status == 'accepted':
             self.replies += 1
             return True
-        if status == 'wrong_ipoc':
+        if status in ('wrong_ipoc', 'stale'):
             self.wrong_ipoc += 1
         elif status == 'malformed':
             self.malformed += 1
+        # the PC answered this cycle, wrongly: late, whatever the mode
+        self._rejected = self._rejected or status in ('wrong_ipoc', 'malformed')
         return False
 
     def _collect(self, deadline: float, stop_on_reply: bool) -> bool:
@@ -602,7 +625,8 @@ class RsiRobotLoop:
             self.wrong_ipoc += 1
 
     def _call_on_cycle(self) -> None:
-        if self.on_cycle is not None:
+        if self.on_cycle is not None and self.robot.ipoc != self._sampled_ipoc:
+            self._sampled_ipoc = self.robot.ipoc      # once per cycle: a resend is no new one
             try:
                 self.on_cycle(self.robot)
             except Exception as exc:  # noqa: BLE001 - publishing must not stop the controller
@@ -637,13 +661,15 @@ class RsiRobotLoop:
             set_receive_timeout(self._socket, self.fast_reply_timeout_s)
         next_send = time.monotonic()
         wall_start = time.monotonic()
-        sim_start = robot.sim_time_s
+        wall_due = 0.0                  # fast mode: wall time the sim time so far may take, s
         stale_possible = True           # a reply may come after its cycle ended
+        unanswered_since: float | None = None   # fast mode: the current cycle's first send
+        link_lost = False               # fast mode: the PC left a cycle unanswered too long
         while self._running.is_set():
             if not robot.active:
                 time.sleep(0.002)
                 next_send = time.monotonic()
-                wall_start, sim_start = time.monotonic(), robot.sim_time_s
+                wall_start, wall_due = time.monotonic(), 0.0
                 continue
             with self._lock:
                 if stale_possible:
@@ -657,6 +683,7 @@ class RsiRobotLoop:
                 # Publish the state this datagram reports while the PC works on its reply.
                 self._call_on_cycle()
                 if self.fast_mode:
+                    self._rejected = False
                     accepted = self._collect_fast()
                     if not accepted and not self._sensor_seen:
                         # RSI is switched on once the PC side answers (as an operator
@@ -666,6 +693,20 @@ class RsiRobotLoop:
                     if accepted and not self._sensor_seen:
                         self._sensor_seen = True
                         self.events.append('fast mode: the sensor answered, RSI runs')
+                    if accepted:
+                        unanswered_since, link_lost = None, False
+                    elif not link_lost and not self._rejected:
+                        # a slow PC holds sim time (the cycle is sent again) rather than
+                        # costing a late cycle: the load must not change what happens
+                        now = time.monotonic()
+                        unanswered_since = unanswered_since or now
+                        if now - unanswered_since < self.fast_link_timeout_s:
+                            self.resends += 1
+                            continue
+                        link_lost = True
+                        self.events.append(f'fast mode: no reply for {now - unanswered_since:.1f}'
+                                           ' s of wall time: cycles count late')
+                    unanswered_since = None
                 else:
                     next_send += robot.cycle_s
                     if next_send < time.monotonic() - robot.cycle_s:
@@ -686,8 +727,16 @@ class RsiRobotLoop:
                 # a restart may come meanwhile)
                 if not self.pace.wait(robot.sim_time_s, _PACE_WAIT_S):
                     self._wait_for_pace(robot.sim_time_s)
-            if self.fast_mode and self.max_real_time_factor > 0:
-                ahead = (robot.sim_time_s - sim_start) / self.max_real_time_factor - \
-                    (time.monotonic() - wall_start)
-                if ahead > 0:
-                    time.sleep(ahead)
+            if self.fast_mode:
+                factor = self.max_real_time_factor
+                if not robot.moved and self.rest_real_time_factor > 0:
+                    factor = self.rest_real_time_factor if factor <= 0 else \
+                        min(factor, self.rest_real_time_factor)
+                if factor > 0:
+                    elapsed = time.monotonic() - wall_start
+                    # no credit for time spent slower than the cap: no burst after a hold
+                    wall_due = max(wall_due, elapsed - _MAX_CREDIT_S) + robot.cycle_s / factor
+                    if wall_due > elapsed:
+                        time.sleep(wall_due - elapsed)
+                else:
+                    wall_due = time.monotonic() - wall_start

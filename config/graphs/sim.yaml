@@ -1,6 +1,6 @@
 # The simulated cell in fast mode: `weld up sim` (and weld_bringup/launch/sim.launch.py).
-# Format: weld_bringup/graph.py. sim_robot owns the clock (it publishes /clock in
-# RSI-cycle steps), every other node runs on sim time.
+# Format: weld_bringup/graph.py. sim_cell owns the world and the clock (it publishes
+# /clock in RSI-cycle steps), every other node runs on sim time.
 graph: sim
 description: simulated cell (robot over RSI UDP, camera, profiler) and the welding nodes, fast mode
 parameters:                       # given to every node; a node's own values win
@@ -16,47 +16,23 @@ ready:
   actions: [/rsi/move_linear, /touch_sensing/touch_sense, /laser/scan_seam,
             /sequencer/run_job]
 nodes:
-  # --- the simulated cell
-  - name: sim_robot
-    executable: sim_robot
+  # --- the simulated cell: one world, one clock (the RSI cycles)
+  - name: sim_cell
+    executable: sim_cell
     parameters:
       use_sim_time: false         # it is the clock
       fast_mode: true
       rsi_config: $(config)/rsi/sim/RSI_EthernetConfig_relative.xml
       correction_mode: relative
       max_offset_deg: 180.0       # the torch turns more than 90 deg from the start pose
-      # 6x: with every node on a single-threaded executor the whole job ran at 5.9x
-      # (bench/RESULTS.md) with the 3x runs' results; before that, the wall-clock latency
-      # of a scan's start (a laser_profiler on the multi-threaded executor, 0.24-0.44 s
-      # of CPU per sim s) cost the measuring scan ~9 mm of the seam start at 6x and load
-      # 15-20, and the cap was 3x.
       max_real_time_factor: 6.0
+      rest_real_time_factor: 1.0  # the graph's latencies between motions at real-cell length
       clock_every_n_cycles: 25    # /clock every 100 ms of sim time: each is a callback in every node
-      pose_every_n_cycles: 10     # /sim/tcp_pose_true every 40 ms: the welder takes each (deposit, touch)
+      pose_every_n_cycles: 10     # /sim/tcp_pose_true (the record) every 40 ms
       joints_every_n_cycles: 5    # AIPos (IK) every 20 ms: nothing here reads it, RIst is exact
-    required: true
-  - name: sim_camera
-    executable: sim_camera
-    parameters:
-      trigger_mode: true          # 5 MP frames only when the localiser asks
-      use_sim_time: false         # triggered, frames stamped from the true pose: no /clock to take
-    restart: true
-  - name: sim_profiler
-    executable: sim_profiler
-    parameters:
-      rate_hz: 25.0               # 5 profiles per mm at the paper's 5 mm/s scan
-      use_sim_time: false         # profiles on the true poses' clock: no /clock to take
-      transfer_on_start: false    # laser_profiler switches the transfer on for each scan
-      pace_lead_s: 1.0            # a horizon on /sim/pace every 250 ms of sim time, not every
-                                  # profile: each is a callback in sim_robot beside its RSI thread
-    restart: true
-  - name: sim_welder
-    executable: sim_welder
-    parameters:
-      state_rate_hz: 10.0         # a sim-time timer ticks with /clock (10 Hz); the touch input
-                                  # is published as it switches
-      pace_lead_s: 1.0            # a horizon every 250 ms of sim time, not every pose (40 ms);
-                                  # it takes poses only with the arc or touch sensing on
+      profiler.rate_hz: 25.0      # 5 profiles per mm at the paper's 5 mm/s scan
+      profiler.transfer_on_start: false   # laser_profiler switches the transfer on for each scan
+      profiler.lead_s: 1.0        # no profile more than 1 s of sim time ahead of laser_profiler
     required: true
 
   # --- the welding nodes

@@ -1,5 +1,5 @@
 <ROOT>
-   <!-- Simulated cell (sim_robot sends to localhost). RSI_ON(#ABSOLUTE): RKorr is the total offset from where RSI started. HOLDON=1 on RKorr is required: a late cycle must keep the last offset, a reset to 0 would jump back to the start pose. -->
+   <!-- Simulated cell (sim_cell sends to localhost). RSI_ON(#ABSOLUTE): RKorr is the total offset from where RSI started. HOLDON=1 on RKorr is required: a late cycle must keep the last offset, a reset to 0 would jump back to the start pose. -->
    <CONFIG>
       <IP_NUMBER>127.0.0.1</IP_NUMBER>   <!-- the PC running rsi_bridge -->
       <PORT>49152</PORT>          <!-- rsi_bridge listens here -->

@@ -1,5 +1,5 @@
 <ROOT>
-   <!-- Simulated cell (sim_robot sends to localhost). RSI_ON(#RELATIVE): RKorr is an increment per cycle. HOLDON=0 on RKorr: a late cycle applies zero (holds position); HOLDON=1 would re-apply the last increment on every late cycle. -->
+   <!-- Simulated cell (sim_cell sends to localhost). RSI_ON(#RELATIVE): RKorr is an increment per cycle. HOLDON=0 on RKorr: a late cycle applies zero (holds position); HOLDON=1 would re-apply the last increment on every late cycle. -->
    <CONFIG>
       <IP_NUMBER>127.0.0.1</IP_NUMBER>   <!-- the PC running rsi_bridge -->
       <PORT>49152</PORT>          <!-- rsi_bridge listens here -->
