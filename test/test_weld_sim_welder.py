@@ -134,6 +134,28 @@ def test_arc_on_is_refused_with_a_reason(scene):
         model.check_arc_on(Pose.from_kuka(0.0, 0.0, 300.0, 0.0, 90.0, 0.0), 76.63, 144.0, 21.9)
 
 
+def test_an_arc_over_a_beads_start_strikes_the_bead(scene):
+    # every pass of a joint starts where the beads below it start: a wire tip a hair
+    # before a bead's first bin is over its edge, and the arc strikes the bead (it
+    # reaches arc_reach_mm around the wire), not the bare groove 8 mm below
+    model = WelderModel(scene)
+    joint = scene.joints[0]
+    for _ in range(4):                                   # four beads from y = 40 mm on
+        weld_pass(model, joint, 40.0, 100.0, 5.0, 76.63)
+    grid = model.deposits[joint.sequence]
+    first = int(np.flatnonzero(grid.area_mm2 > 0)[0])
+    edge_mm = first * grid.dy_mm
+    level = float(surface_height_mm(joint, grid, np.zeros(1), np.array([edge_mm + 5.0]))[0])
+    bare = float(surface_height_mm(joint, grid, np.zeros(1), np.array([edge_mm - 5.0]))[0])
+    assert level - bare > 8.0
+    at_edge = tcp_at(joint, 0.0, edge_mm - 0.01, level + 1.0)
+    assert model.tip_distance_to_work_mm(at_edge)[0] == pytest.approx(1.0, abs=0.3)
+    assert model.check_arc_on(at_edge, 76.63, 144.0, 21.9) == joint.sequence
+    beyond = tcp_at(joint, 0.0, edge_mm - model.spec.arc_reach_mm - 1.0, level + 1.0)
+    with pytest.raises(ArcRefusedError, match='above the work'):
+        model.check_arc_on(beyond, 76.63, 144.0, 21.9)
+
+
 def test_deposit_payload_round_trip_and_surface(scene):
     model = WelderModel(scene)
     joint = scene.joints[2]

@@ -16,10 +16,13 @@ from rclpy.serialization import deserialize_message
 
 from weld_bringup.bag import bag_info, read_bag
 from weld_bringup.introspection import import_message_type
-from weld_bringup.record import (JobRecord, JobRecordError, JointRecord, MeasuredFeature,
-                                 ProfileSample, RsiRecord)
-from weld_core.conversions import msg_to_point, msg_to_pose, pointcloud2_to_profile
+from weld_bringup.record import (FillRecord, JobRecord, JobRecordError, JointRecord,
+                                 MeasuredFeature, PlanRecord, ProfileSample, RsiRecord,
+                                 welded_layers)
+from weld_core.conversions import (ConversionError, msg_to_point, msg_to_pose,
+                                   pointcloud2_to_profile)
 from weld_core.frames import Pose
+from weld_scheduler.conversions import groove_from_features
 
 FEATURE_TOPICS = ('/job/joint_results', '/job/status', '/sim/ground_truth', '/rsi/state',
                   '/laser/profile_features', '/planner/schedule', '/localization/joints')
@@ -63,6 +66,7 @@ def read_job_record(bag_path: Path | str) -> JobRecord:
     bag_path = Path(bag_path)
     types: dict[str, type] = {}
     statuses, results, states, profiles, schedules = [], [], [], [], []
+    truths, schedule_stamps = [], []
     truth = None
     first_ns = last_ns = None
     for message in read_bag(bag_path, topics=FEATURE_TOPICS):
@@ -80,10 +84,12 @@ def read_job_record(bag_path: Path | str) -> JobRecord:
             states.append((message.stamp_ns, msg))
         elif message.topic == '/sim/ground_truth':
             truth = json.loads(msg.data)
+            truths.append((message.stamp_ns, truth))
         elif message.topic == '/laser/profile_features':
             profiles.append(msg)
         elif message.topic == '/planner/schedule':
             schedules.append(msg)
+            schedule_stamps.append(message.stamp_ns)
     if not statuses:
         raise JobRecordError(f'{bag_path}: no /job/status in the bag: not a job record')
     final = statuses[-1]
@@ -108,7 +114,9 @@ def read_job_record(bag_path: Path | str) -> JobRecord:
             arc_time_s=result.arc_time,
             schedule_passes=tuple(len(s.passes) for s in schedules
                                   if s.joint_sequence == sequence),
-            profile=clouds.get(sequence)))
+            profile=clouds.get(sequence),
+            layers=welded_layers(_plans(schedules, schedule_stamps, sequence),
+                                 _fills(truths, sequence))))
     rsi = _rsi_record(states, first_ns)
     info = bag_info(bag_path)
     return JobRecord(bag_path=bag_path, final_state=final.state, final_message=final.message,
@@ -116,6 +124,33 @@ def read_job_record(bag_path: Path | str) -> JobRecord:
                      sim_duration_s=((last_ns - first_ns) * 1e-9 if first_ns is not None else 0.0),
                      joints=tuple(joints), truth=truth, rsi=rsi,
                      message_count=info.message_count)
+
+
+def _plans(schedules: list, stamps: list[int], sequence: int) -> list[PlanRecord]:
+    """A joint's plans (WeldSchedule messages) as the layer heights need them."""
+    plans = []
+    for stamp_ns, schedule in zip(stamps, schedules):
+        if schedule.joint_sequence != sequence:
+            continue
+        try:
+            groove = groove_from_features(schedule.groove)
+        except ConversionError:
+            continue                  # a plan of no valid groove: no heights from it
+        plans.append(PlanRecord(stamp_ns, groove, schedule.groove.root_offset.value * 1e3,
+                                tuple((int(p.layer), p.bead_area * 1e6)
+                                      for p in schedule.passes)))
+    return plans
+
+
+def _fills(truths: list[tuple[int, dict]], sequence: int) -> list[FillRecord]:
+    """A joint's true fill after each bead (from /sim/ground_truth), mm."""
+    fills = []
+    for stamp_ns, truth in truths:
+        for fill in truth.get('fill', []):
+            if fill.get('sequence') == sequence:
+                fills.append(FillRecord(stamp_ns, float(fill['deposited_area_mm2_mean']),
+                                        float(fill.get('fill_height_mm_centre_mean') or 0.0)))
+    return fills
 
 
 def _rsi_record(states: list, first_ns: int | None) -> RsiRecord | None:

@@ -49,6 +49,111 @@ class ProfileSample:
 
 
 @dataclass(frozen=True)
+class PlanRecord:
+    """One plan the job made for a joint, as far as the layer heights need it.
+
+    Attributes:
+        stamp_ns: When it was published (the recorder's clock), ns.
+        groove: The measured groove it was planned for, mm / deg.
+        start_fill_mm: The fill level it starts from (0 before welding), mm above
+            the back surface.
+        passes: (layer, bead area mm^2) of each of its passes, in order.
+    """
+
+    stamp_ns: int
+    groove: VGroove
+    start_fill_mm: float
+    passes: tuple[tuple[int, float], ...]
+
+
+@dataclass(frozen=True)
+class FillRecord:
+    """The simulation's true fill of a joint after a bead ended (an arc off).
+
+    Attributes:
+        stamp_ns: When it was published (the recorder's clock), ns.
+        area_mm2: Deposited cross-section, mean along the seam, mm^2.
+        level_mm: Fill level at the seam centre, mean where welded, mm above the
+            back surface (0 before any bead).
+    """
+
+    stamp_ns: int
+    area_mm2: float
+    level_mm: float
+
+
+@dataclass(frozen=True)
+class LayerRecord:
+    """One welded layer: the rise of the fill the plans expected, and the true one.
+
+    Attributes:
+        layer: Layer number.
+        passes: Passes welded in it.
+        planned_height_mm: The rise of the fill level over the layer by the plans
+            (their bead areas stacked in their measured groove; above the top,
+            as a slab of the top width), mm.
+        deposited_height_mm: The rise of the true fill level at the seam centre, mm.
+    """
+
+    layer: int
+    passes: int
+    planned_height_mm: float
+    deposited_height_mm: float
+
+
+def planned_level_mm(groove: VGroove, area_mm2: float) -> float:
+    """The fill level a deposited area reaches in a groove (above the top: a slab of its width), mm."""
+    total = groove.area_mm2()
+    if area_mm2 <= total:
+        return groove.fill_height_for_area_mm(max(area_mm2, 0.0))
+    return groove.lower_top_mm() + (area_mm2 - total) / groove.top_width_mm()
+
+
+def welded_layers(plans: list[PlanRecord], fills: list[FillRecord]) -> tuple[LayerRecord, ...]:
+    """The layers one joint was welded in, planned against deposited height.
+
+    Each bead that ended (a fill whose area grew) is the next pass of the plan
+    in force then (the latest published before it).
+
+    Args:
+        plans: The joint's plans, any order.
+        fills: The joint's true fill after each arc off, any order.
+    """
+    events = sorted([(p.stamp_ns, 0, p) for p in plans] + [(f.stamp_ns, 1, f) for f in fills],
+                    key=lambda e: (e[0], e[1]))
+    plan, index, area, last_area = None, 0, 0.0, 0.0
+    welded: list[tuple[int, float, float, float]] = []   # layer, planned before/after, true after
+    for _, _, event in events:
+        if isinstance(event, PlanRecord):
+            plan, index = event, 0
+            start = min(max(event.start_fill_mm, 0.0), event.groove.lower_top_mm())
+            area = event.groove.area_mm2(start)
+            continue
+        if plan is None or index >= len(plan.passes) or event.area_mm2 <= last_area + 1e-9:
+            continue
+        last_area = event.area_mm2
+        layer, bead_area = plan.passes[index]
+        index += 1
+        planned_before = planned_level_mm(plan.groove, area)
+        area += bead_area
+        welded.append((layer, planned_before, planned_level_mm(plan.groove, area),
+                       event.level_mm))
+    layers: list[LayerRecord] = []
+    true_before = 0.0
+    k = 0
+    while k < len(welded):
+        layer = welded[k][0]
+        end = k
+        while end + 1 < len(welded) and welded[end + 1][0] == layer:
+            end += 1
+        layers.append(LayerRecord(layer, end - k + 1, welded[end][2] - welded[k][1],
+                                  welded[end][3] - true_before))
+        true_before = welded[end][3]
+        k = end + 1
+    return tuple(layers)
+
+
+@dataclass(frozen=True)
 class JointRecord:
     """What the job found and did for one joint.
 
@@ -68,6 +173,7 @@ class JointRecord:
         arc_time_s: Arc-on time, s (sim time).
         schedule_passes: Pass count of every schedule published for the joint.
         profile: A profile from the middle of the measuring scan, if recorded.
+        layers: The layers welded, planned against deposited height (simulated cell).
     """
 
     sequence: int
@@ -85,6 +191,7 @@ class JointRecord:
     arc_time_s: float
     schedule_passes: tuple[int, ...] = ()
     profile: ProfileSample | None = None
+    layers: tuple[LayerRecord, ...] = ()
 
     def measured_groove(self) -> VGroove | None:
         """The measured groove as the groove model, or None when not measured."""

@@ -89,7 +89,11 @@ def summary(record: JobRecord, wall_time_s: float | None = None) -> dict[str, An
                  'compensation_deg': dict(zip(('about_x', 'about_y', 'about_z'),
                                               joint.compensation_deg)),
                  'measured': {k: v.value for k, v in joint.measured.items()},
-                 'length_mm': joint.length_mm, 'errors_vs_truth': joint_errors(record, joint)}
+                 'length_mm': joint.length_mm, 'errors_vs_truth': joint_errors(record, joint),
+                 'layers': [{'layer': layer.layer, 'passes': layer.passes,
+                             'planned_height_mm': layer.planned_height_mm,
+                             'deposited_height_mm': layer.deposited_height_mm}
+                            for layer in joint.layers]}
         if fill is not None and truth is not None:
             groove_area = truth['groove']['area_mm2']
             entry['fill'] = {'deposited_area_mm2': fill['deposited_area_mm2_mean'],
@@ -320,6 +324,13 @@ def render_html(record: JobRecord, schedules: dict[int, Schedule],
                 [[p.index, p.layer, p.pass_in_layer, p.wire_feed_mm_s, p.travel_speed_mm_s,
                   p.offset_mm, p.height_mm, p.work_angle_deg, p.weave_width_mm, p.consumable_g,
                   p.arc_time_s] for p in schedule.passes]))
+        if joint.layers:
+            parts.append(_table(
+                ['layer', 'passes', 'planned height mm', 'deposited height mm (true, centre)',
+                 'deposited - planned mm'],
+                [[layer.layer, layer.passes, layer.planned_height_mm, layer.deposited_height_mm,
+                  layer.deposited_height_mm - layer.planned_height_mm]
+                 for layer in joint.layers]))
         fill = facts['joints'][record.joints.index(joint)].get('fill')
         if fill:
             parts.append(_table(['deposited area mm² (seam mean)', 'groove area mm²',

@@ -1,17 +1,24 @@
 """The welder: wire-touch input, arc on/off checks and bead deposition into the groove.
 
-Deposition (the one model of the simulator): while the arc is on, the wire
-melts at ``pi d^2 / 4 * wire_feed`` mm^3/s; times the deposition coefficient
-(the paper's a_H = 1.03) that volume goes into the groove where the TCP is.
-Along the seam it is spread over the bins the TCP crossed in the step (all into
-the current bin when the torch stands still), so a steady pass leaves a bead of
+Deposition, the simulator's own model (it shares nothing with the planner's
+bead model but the wire's volume balance, so that a wrong planner assumption
+shows as a wrong fill): while the arc is on, the wire melts at
+``pi d^2 / 4 * wire_feed`` mm^3/s; times the deposition coefficient (the
+paper's a_H = 1.03) that volume goes into the groove where the TCP is. Along
+the seam it is spread over the bins the TCP crossed in the step (all into the
+current bin when the torch stands still), so a steady pass leaves a bead of
 cross-section ``area = pi d^2 / 4 * wire_feed / travel_speed * a_H``. Across
-the seam the metal of a step is spread over ``bead_width_mm`` around the TCP's
-lateral position and flows to the lowest part of the surface below it (a
-water-level fill of that window); a pool taller than ``max_bead_height_mm``
-that is not held by higher ground spreads sideways until the groove walls
-hold it. So weaving widens a bead (the TCP itself weaves), the root gap and the
-groove's corners fill first, and a layer ends flat between the walls.
+the seam the melt wets the local surface (groove walls, backing and the beads
+below) as a pool with a level free surface: a water-level fill of the
+``bead_width_mm`` window around the arc (the pool's width under the arc). A
+pool taller than ``max_bead_height_mm`` on ground that does not hold it spreads
+sideways until the groove walls do: that height is a gravity puddle's,
+``2 l_c sin(theta / 2)`` (de Gennes, Brochard-Wyart and Quere, *Capillarity
+and Wetting Phenomena*, 2004, ch. 2), with the capillary length of molten
+steel ``l_c = sqrt(gamma / (rho g))`` of about 5 mm (gamma ~1.8 N/m, rho ~7000
+kg/m^3) and a contact angle of about 35 deg: 3 mm. So weaving widens a bead
+(the TCP itself weaves), the root gap and the groove's corners fill first, and
+a layer ends flat between the walls.
 
 Touch: the welding wire is a segment from the contact tip to the wire tip
 (``stickout_mm`` along +X of the true tool frame); it touches when any point of
@@ -31,6 +38,7 @@ from weld_sim.scene import Scene
 from weld_sim.workpiece import DepositGrid, inside_solid, surface_height_mm, wall_height_mm
 
 PAPER_DEPOSITION_COEFFICIENT = 1.03
+_DISC = np.linspace(0.0, 2.0 * math.pi, 8, endpoint=False)   # the arc's reach: 8 directions
 
 
 @dataclass(frozen=True)
@@ -47,6 +55,8 @@ class WelderSpec:
         touch_tolerance_mm: A wire this close to a surface touches, mm.
         arc_start_distance_mm: Arc-on is refused when the wire tip is farther
             than this from the work, mm.
+        arc_reach_mm: The arc strikes to the nearest work within this radius of
+            the wire's axis (its root spans a few mm), mm.
         wire_feed_range_mm_s: Accepted wire feed speeds, mm/s.
         current_range_a: Accepted currents, A.
         voltage_range_v: Accepted voltages, V.
@@ -59,6 +69,7 @@ class WelderSpec:
     max_bead_height_mm: float = 3.0
     touch_tolerance_mm: float = 0.05
     arc_start_distance_mm: float = 8.0
+    arc_reach_mm: float = 2.0
     wire_feed_range_mm_s: tuple[float, float] = (10.0, 400.0)
     current_range_a: tuple[float, float] = (30.0, 450.0)
     voltage_range_v: tuple[float, float] = (10.0, 45.0)
@@ -159,19 +170,30 @@ class WelderModel:
         return bool(np.any(pts[:, 2] <= self.scene.table_z_mm + self.spec.touch_tolerance_mm))
 
     def tip_distance_to_work_mm(self, tcp_pose: Pose) -> tuple[float, int | None]:
-        """Height of the wire tip above the surface below it (along {S} Z) and the joint.
+        """Height of the wire tip above the work below it (along {S} Z), and the joint.
+
+        The arc strikes to the nearest work within ``arc_reach_mm`` of the wire's
+        axis, so the work's highest point on that disc counts (a bead's start or
+        end is a step in the deposit grid, and a wire over its edge still
+        strikes the bead).
 
         Returns:
             (distance mm, joint sequence) for the nearest joint under the tip,
             or (inf, None) when the tip is over no joint.
         """
         tip = self.wire_points_base_mm(tcp_pose, 2)[-1]
+        reach = self.spec.arc_reach_mm
+        dx = np.concatenate([[0.0], reach * np.cos(_DISC)]) if reach > 0 else np.zeros(1)
+        dy = np.concatenate([[0.0], reach * np.sin(_DISC)]) if reach > 0 else np.zeros(1)
         best = (math.inf, None)
         for joint in self.scene.joints:
             p = self._to_seam(joint.sequence, tip)[0]
-            h = surface_height_mm(joint, self.deposits[joint.sequence], p[0:1], p[1:2])[0]
-            if np.isfinite(h) and abs(p[2] - h) < abs(best[0]):
-                best = (float(p[2] - h), joint.sequence)
+            h = surface_height_mm(joint, self.deposits[joint.sequence], p[0] + dx, p[1] + dy)
+            if not np.isfinite(h[0]):
+                continue                  # the wire's axis is not over this joint
+            top = float(np.nanmax(h))
+            if abs(p[2] - top) < abs(best[0]):
+                best = (float(p[2] - top), joint.sequence)
         return best
 
     # --- arc -------------------------------------------------------------------------
