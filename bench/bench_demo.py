@@ -5,9 +5,9 @@ Runs ``weld demo`` (any of its arguments after ``--``), optionally beside
 process of the graph from /proc once a second, and prints JSON:
 
 * the outcome (job state, joints, passes), wall and sim time;
-* per phase of the job (from ``/job/status`` in the run's bag: its header is
-  sim time, the recorder's receive stamp wall time): sim / wall, and the wall
-  time spent in it (welding = WELDING, scanning = SCANNING + COMPENSATING,
+* per phase of the job (sim time from ``/job/status`` in the run's bag, wall
+  time from the demo's progress lines as they are printed): sim / wall, and
+  the wall time spent in it (welding = WELDING, scanning = SCANNING + COMPENSATING,
   camera = LOCALIZING, touch = TOUCH_SENSING, moves = RETRACTING, planning);
 * per process (node): CPU seconds, and CPU seconds per second of sim time.
 
@@ -43,6 +43,7 @@ PHASES = {'WELDING': 'welding', 'SCANNING': 'scanning', 'COMPENSATING': 'scannin
 NODES = ('sim_cell', 'rsi_bridge', 'qr_localizer', 'touch_sensing', 'laser_profiler',
          'angle_compensation', 'multipass_planner', 'sequencer')
 _TICK_S = 1.0 / os.sysconf('SC_CLK_TCK')
+_PROGRESS = re.compile(r'\[\s*[\d.]+ %\]\s+([A-Z_]+)\s')      # '[ 7.1 %] WELDING  joint ...'
 
 
 def _process_name(cmdline: list[str]) -> str | None:
@@ -109,24 +110,38 @@ class CpuSampler:
         return out
 
 
-def phases(run_dir: Path) -> dict[str, dict[str, float]]:
-    """Sim and wall time per phase, from the bag's /job/status."""
-    samples = []
+def _durations(transitions: list[tuple[float, str]]) -> dict[str, float]:
+    """Time per phase from (time, state) at each change of state, s."""
+    out: dict[str, float] = {}
+    for (t_a, state), (t_b, _) in zip(transitions, transitions[1:]):
+        phase = PHASES.get(state)
+        if phase is not None:
+            out[phase] = out.get(phase, 0.0) + max(0.0, t_b - t_a)
+    return out
+
+
+def _changes(samples: list[tuple[float, str]]) -> list[tuple[float, str]]:
+    return [sample for k, sample in enumerate(samples) if k == 0 or sample[1] != samples[k - 1][1]]
+
+
+def phases(run_dir: Path, printed: list[tuple[float, str]]) -> dict[str, dict[str, float]]:
+    """Sim and wall time per phase.
+
+    Sim time from the bag's /job/status (stamped with the graph's clock); wall
+    time from the demo's progress lines as this process read them (the bag's
+    own stamps are sim time too).
+    """
+    recorded = []
     for message in read_bag(run_dir / 'bag', topics=['/job/status']):
         status = deserialize_message(bytes(message.data), JobStatus)
-        samples.append((stamp_to_seconds(status.header.stamp), message.stamp_ns * 1e-9,
-                        status.state))
-    out: dict[str, dict[str, float]] = {}
-    for (sim_a, wall_a, state), (sim_b, wall_b, _) in zip(samples, samples[1:]):
-        phase = PHASES.get(state)
-        if phase is None or wall_b <= wall_a:
-            continue
-        entry = out.setdefault(phase, {'sim_s': 0.0, 'wall_s': 0.0})
-        entry['sim_s'] += max(0.0, sim_b - sim_a)
-        entry['wall_s'] += wall_b - wall_a
-    for entry in out.values():
-        entry['sim_over_wall'] = round(entry['sim_s'] / entry['wall_s'], 2) if entry['wall_s'] else None
-        entry['sim_s'], entry['wall_s'] = round(entry['sim_s'], 1), round(entry['wall_s'], 1)
+        recorded.append((stamp_to_seconds(status.header.stamp), status.state))
+    sim = _durations(_changes(recorded))
+    wall = _durations(_changes(printed))
+    out = {}
+    for phase in sorted(set(sim) | set(wall)):
+        sim_s, wall_s = sim.get(phase, 0.0), wall.get(phase, 0.0)
+        out[phase] = {'sim_s': round(sim_s, 1), 'wall_s': round(wall_s, 1),
+                      'sim_over_wall': round(sim_s / wall_s, 2) if wall_s > 0 else None}
     return out
 
 
@@ -152,10 +167,13 @@ def main(argv: list[str] | None = None) -> int:
                                 cwd=REPO)
         sampler = CpuSampler(demo.pid)
         sampler.start()
-        tail = []
+        tail, printed = [], []
         for line in demo.stdout:
             tail = (tail + [line.rstrip()])[-15:]
             load.append(os.getloadavg()[0])
+            match = _PROGRESS.match(line)
+            if match:
+                printed.append((time.monotonic(), match.group(1)))
         code = demo.wait()
         wall_s = time.monotonic() - start
         sampler.stop()
@@ -182,7 +200,7 @@ def main(argv: list[str] | None = None) -> int:
         'wall_s_process': round(wall_s, 1), 'wall_s_job': summary.get('wall_time_s'),
         'sim_s': sim_s, 'sim_over_wall': summary.get('sim_over_wall'),
         'rsi': summary.get('rsi'),
-        'phases': phases(run_dir),
+        'phases': phases(run_dir, printed),
         'cpu_s': {k: round(v, 1) for k, v in sorted(cpu.items())},
         'cpu_s_per_sim_s': {k: round(v / sim_s, 3) for k, v in sorted(cpu.items())}
         if sim_s else {},

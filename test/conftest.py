@@ -163,6 +163,16 @@ def stop_spinning(executor, thread, nodes=(), timeout_s: float = 10.0) -> None:
         node.destroy_node()
 
 
+def run_demo_job(runs_dir: Path, scene: str, overrides: tuple, job_timeout_s: float):
+    """The main job (``weld demo``'s) on a scene of config/scenes: (exit code, run folder, lines)."""
+    from weld_bringup.demo import CONFIG_DIR, DemoOptions, run_job
+    options = DemoOptions(scene_file=CONFIG_DIR / 'scenes' / scene, runs_dir=runs_dir,
+                          job_timeout_s=job_timeout_s, overrides=overrides)
+    lines: list[str] = []
+    code, run_dir = run_job(options, say=lines.append)
+    return code, run_dir, lines
+
+
 def pytest_configure(config):
     # A baseline for anything that initialises rclpy outside a test
     # (module-level code, session fixtures that forget the helper).

@@ -13,20 +13,16 @@ import json
 
 import pytest
 
-from weld_bringup.demo import CONFIG_DIR, DemoOptions, run_job
+from conftest import run_demo_job
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(3600)]
 
 
 @pytest.fixture(scope='module')
 def cap_job(tmp_path_factory):
-    options = DemoOptions(
-        scene_file=CONFIG_DIR / 'scenes' / 'paper_joint_1.yaml',
-        runs_dir=tmp_path_factory.mktemp('runs'), job_timeout_s=3000.0,
-        overrides=(('sequencer.capture_poses', [331.0, 119.0, 10.0, 0.0, 89.0, 0.0]),))
-    lines = []
-    code, run_dir = run_job(options, say=lines.append)
-    return code, run_dir, lines
+    return run_demo_job(tmp_path_factory.mktemp('runs'), 'paper_joint_1.yaml',
+                        (('sequencer.capture_poses', [331.0, 119.0, 10.0, 0.0, 89.0, 0.0]),),
+                        3000.0)
 
 
 def test_paper_joint_welded_to_its_cap(cap_job):

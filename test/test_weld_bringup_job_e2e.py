@@ -17,27 +17,23 @@ import pytest
 import yaml
 
 from weld_bringup.bag import bag_info, read_bag
-from weld_bringup.demo import CONFIG_DIR, DemoOptions, run_job
+from weld_bringup.demo import CONFIG_DIR
 from weld_scheduler.wps import load_procedure
 from weld_sim.scene import load_scene
 
-# the whole job runs in the first test's fixture: 3-5 minutes idle, more on a loaded
+from conftest import run_demo_job
+
+# the whole job runs in the first test's fixture: minutes, more on a loaded
 # machine, where sim time waits for the simulated sensors (weld_sim.pacing)
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(1800)]
 
 
 @pytest.fixture(scope='module')
 def short_job(tmp_path_factory):
-    runs = tmp_path_factory.mktemp('runs')
-    options = DemoOptions(
-        scene_file=CONFIG_DIR / 'scenes' / 'short_joint.yaml', runs_dir=runs,
-        job_timeout_s=1500.0,
-        overrides=(('sequencer.capture_poses', [361.0, 149.0, 10.0, 0.0, 89.0, 0.0]),
-                   ('sequencer.max_joint_length_mm', 220.0),
-                   ('sequencer.inspection_back_mm', 80.0)))
-    lines = []
-    code, run_dir = run_job(options, say=lines.append)
-    return code, run_dir, lines
+    return run_demo_job(tmp_path_factory.mktemp('runs'), 'short_joint.yaml',
+                        (('sequencer.capture_poses', [361.0, 149.0, 10.0, 0.0, 89.0, 0.0]),
+                         ('sequencer.max_joint_length_mm', 220.0),
+                         ('sequencer.inspection_back_mm', 80.0)), 1500.0)
 
 
 def test_every_pass_welded_and_the_groove_filled(short_job):

@@ -58,7 +58,7 @@ class PaceGate:
         """Take a source's horizon.
 
         Args:
-            source: Name of the pacing source (e.g. ``sim_profiler``).
+            source: Name of the pacing source (e.g. ``profile consumer``).
             horizon_s: Sim time it can follow up to, s; <= 0 releases the gate.
             wall_s: Monotonic wall time of the update, s.
         """
