@@ -5,8 +5,9 @@ idle, one under load, say) within the tolerances the simulator promises:
 
 * the outcome: job state, and per joint success and passes planned / welded;
 * every plan the job made (``/planner/schedule`` in the bag, in order): the
-  pass count, each pass's layer, place in the layer and parameter set (wire
-  feed and travel speed), and its lateral offset and height within 0.05 mm;
+  pass count, each pass's layer, place in the layer and parameter set (its
+  wire feed), its travel speed within 0.5 % (the planner trims the cap's to
+  the area left), and its lateral offset and height within 0.05 mm;
 * the measured groove features within 0.01 mm / 0.01 deg;
 * the deposited metal (the simulation's truth) within 0.5 %.
 
@@ -33,7 +34,8 @@ OFFSET_TOLERANCE_MM = 0.05
 FEATURE_TOLERANCE_MM = 0.01
 FEATURE_TOLERANCE_DEG = 0.01
 FILL_TOLERANCE = 0.005          # relative
-SPEED_TOLERANCE_MM_S = 1e-6     # the parameter set's speeds are table values
+WIRE_FEED_TOLERANCE_MM_S = 1e-6     # the parameter set's: a table value
+TRAVEL_TOLERANCE = 0.005            # relative: the cap's travel speed is trimmed
 
 
 def plans(run_dir: Path) -> dict[int, list[list[dict]]]:
@@ -94,8 +96,9 @@ def compare(run_a: Path, run_b: Path) -> dict:
                 for key in ('layer', 'pass_in_layer'):
                     if pass_a[key] != pass_b[key]:
                         differ(f'{where} pass {i} {key}', pass_a[key], pass_b[key])
-                for key, tolerance in (('wire_feed_mm_s', SPEED_TOLERANCE_MM_S),
-                                       ('travel_speed_mm_s', SPEED_TOLERANCE_MM_S),
+                travel_mm_s = TRAVEL_TOLERANCE * max(abs(pass_a['travel_speed_mm_s']), 1e-9)
+                for key, tolerance in (('wire_feed_mm_s', WIRE_FEED_TOLERANCE_MM_S),
+                                       ('travel_speed_mm_s', travel_mm_s),
                                        ('offset_mm', OFFSET_TOLERANCE_MM),
                                        ('height_mm', OFFSET_TOLERANCE_MM)):
                     if abs(pass_a[key] - pass_b[key]) > tolerance:
@@ -108,6 +111,7 @@ def compare(run_a: Path, run_b: Path) -> dict:
             'plans': {str(s): [len(plans_a.get(s, [])), len(plans_b.get(s, []))]
                       for s in sorted(set(plans_a) | set(plans_b))},
             'tolerances': {'offset_height_mm': OFFSET_TOLERANCE_MM,
+                           'travel_speed_relative': TRAVEL_TOLERANCE,
                            'features_mm': FEATURE_TOLERANCE_MM,
                            'features_deg': FEATURE_TOLERANCE_DEG,
                            'deposited_area_relative': FILL_TOLERANCE}}

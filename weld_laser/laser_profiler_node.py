@@ -307,9 +307,12 @@ class LaserProfilerNode(Node):
                     await wait_until(self, self._has_poses, 2.0)
                 await self._switch_transfer(True)
                 try:
-                    scan = await self._run_scan(goal_handle, goal)
+                    recorded = await self._run_scan(goal_handle, goal)
                 finally:
+                    # off before the evaluation: in fast mode sim time would wait for
+                    # answers to profiles nobody needs while it runs
                     await self._switch_transfer(False)
+                scan = self._evaluate(goal, *recorded)
             finally:
                 self._pose_stream.switch(self._transfer is None)
         except _Cancelled:
@@ -371,7 +374,6 @@ class LaserProfilerNode(Node):
         seam_frame = msg_to_pose(goal.seam_frame)
         length_mm = goal.scan_length / MM
         speed_mm_s = goal.speed / MM
-        spacing_mm = goal.profile_spacing / MM
         tcp_in_seam = Pose.from_kuka(*[float(v) for v in
                                        self.get_parameter('tcp_in_seam').value])
         # the laser line runs ahead of (or behind) the TCP: place the TCP so that
@@ -425,6 +427,11 @@ class LaserProfilerNode(Node):
             self.get_logger().warning(f'{unposed} profiles of the scan had no TCP pose at their '
                                       'stamp and were left out')
         self.last_scan = tagged     # for diagnostics and tests
+        return seam_frame, tagged
+
+    def _evaluate(self, goal: ScanSeam.Goal, seam_frame: Pose, tagged: list):
+        """The scan's result from its profiles (after the transfer stopped: seconds of CPU)."""
+        spacing_mm = goal.profile_spacing / MM
         # start and end from every profile; features and the result's profiles thinned
         evaluation = evaluate_scan(tagged, seam_frame, self._hand_laser,
                                    self.get_parameter('step_mm').value,
