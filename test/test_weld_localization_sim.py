@@ -59,8 +59,11 @@ def graph_file(tmp_path, start: Pose) -> str:
                         'correction_mode': 'relative',
                         'start_pose': [float(v) for v in start.to_kuka()],
                         'profiler.transfer_on_start': False}},      # no scans here
+        # as in the sim graph: poses stamped from the IPOC (sim time), not from a
+        # /clock that may not have reached the bridge yet (stamped 0 at the start)
         {'name': 'rsi_bridge', 'executable': 'rsi_bridge', 'required': True,
-         'parameters': {'rsi_config': RSI_CONFIG, 'correction_mode': 'relative'}},
+         'parameters': {'rsi_config': RSI_CONFIG, 'correction_mode': 'relative',
+                        'use_sim_time': False, 'stamp_from_ipoc': True}},
         {'name': 'qr_localizer', 'executable': 'qr_localizer', 'required': True,
          'parameters': {'camera_trigger_service': '/camera/trigger'}},
         {'name': 'touch_sensing', 'executable': 'touch_sensing', 'required': True}]
