@@ -123,8 +123,7 @@ def test_scan_seam_on_the_simulated_cell(tmp_path, ros_domain_id):
         assert f.root_face.value * 1e3 == pytest.approx(g.root_face_mm, abs=0.2)
         # ends within 0.2 mm idle, lengths within 0.5 mm with ten CPU hogs
         # (bench/bench_scan_load.py), since the profiles are taken in the cell's own
-        # cycles and sim time waits for laser_profiler's answers (weld_sim.pacing);
-        # before the lockstep, a loaded machine cut 3-50 mm
+        # cycles and sim time waits for laser_profiler's answers (weld_sim.pacing)
         assert f.length * 1e3 == pytest.approx(g.length_mm, abs=1.0)
         inv = joint.seam_pose.inverse()
         # the nominal hand-laser calibration is off by ~0.3 mm / 0.1 deg

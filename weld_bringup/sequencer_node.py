@@ -613,7 +613,7 @@ class Sequencer(Node):
         Args:
             future: Completed by another executor thread.
             timeout_s: Wall seconds, or with ``node_clock`` seconds of the node's
-                clock (sim time in fast mode, which the lockstep slows on a loaded
+                clock (sim time in fast mode, which waits for the graph on a loaded
                 machine); the clock standing still for ``clock_stall_timeout_s``
                 of wall time also ends the wait.
             node_clock: Count ``timeout_s`` on the node clock (robot motion).

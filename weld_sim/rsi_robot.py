@@ -55,7 +55,7 @@ from weld_sim.pacing import PaceGate
 
 KSS29002 = 'KSS29002'
 _PACE_WAIT_S = 0.05     # a waiting loop looks at its stop flag this often, s
-_LONG_HOLD_S = 1.0      # a lockstep hold this long (wall s) is reported
+_LONG_HOLD_S = 1.0      # a hold of sim time this long (wall s) is reported
 _MAX_CREDIT_S = 0.05    # fast mode: wall time behind the cap that later cycles may make up, s
 
 
@@ -496,7 +496,7 @@ class RsiRobotLoop:
             rt_priority: SCHED_FIFO priority of the loop thread, 1..99, as the controller's
                 RSI runs in real time (0: normal scheduling; where not permitted it runs
                 normally and says so in :attr:`events`).
-            pace: Fast mode: the lockstep with the simulated sensors
+            pace: Fast mode: what sim time waits for (the samples' consumers)
                 (:class:`weld_sim.pacing.PaceGate`); the loop blocks in its
                 ``wait(sim_time_s, timeout_s)`` until the next cycle may run.
         """

@@ -44,8 +44,8 @@ nodes:
       use_sim_time: false         # a /clock subscription would starve the RSI thread
       stamp_from_ipoc: true       # sim time from the robot's IPOC instead
       pose_publish_every_n: 10    # /rsi/tcp_pose every 40 ms
-      # the simulated controller holds its cycle (lockstep) while a sensor catches up:
-      # 100 ms (a real link's loss) warned and re-synchronised at every such hold
+      # sim_cell holds its cycle while a consumer or a slow reply is waited for:
+      # a silence of the link in wall time, not a loss
       watchdog_ms: 1000
     required: true
   - name: qr_localizer
