@@ -117,7 +117,7 @@ class FakeCell(Node):
                 time.sleep(0.05)
             goal_handle.canceled()
             return result
-        if 'link_lost' in self.faults and self.arc_calls and self.arc_calls[-1]:
+        if 'link_lost' in self.faults and goal_handle.request.arc_on:
             self.connected = False
             self.fault_time = time.monotonic()
             time.sleep(0.2)
@@ -128,6 +128,8 @@ class FakeCell(Node):
         goal_handle.succeed()
         result.success = True
         result.final_pose = goal_handle.request.target
+        if goal_handle.request.arc_on:      # a weld of 20 s, as the bridge reports its cycles
+            result.started.sec, result.finished.sec = 100, 120
         return result
 
     def touch(self, goal_handle):
@@ -206,8 +208,13 @@ def test_whole_job_in_order(ros_context):
     result, cell, statuses = run_job(ros_context)
     assert result.success, result.message
     assert (result.joints_completed, result.passes_completed) == (2, 6)
-    # arc on and off around every pass, off at the end
-    assert cell.arc_calls == [True, False] * 6
+    # every pass is one move that welds, with the pass's set-points; the welder's
+    # service is never asked to strike
+    arc_moves = [goal for _, goal in cell.moves if goal.arc_on]
+    assert len(arc_moves) == 6
+    assert all(math.isclose(g.wire_feed_speed, 0.07663) and g.current == 144.0
+               and g.voltage == 21.9 for g in arc_moves)
+    assert True not in cell.arc_calls
     # re-planning after pass 1 keeps the geometry of the first scan, takes the fill
     replans = [p for p in cell.plans if p.completed_passes == 1]
     assert replans and replans[0].groove.root_offset.value == pytest.approx(0.003)

@@ -61,6 +61,7 @@ class FakeCell(Node):
         target = msg_to_pose(goal.target.pose)
         speed = goal.speed * 1e3
         start = self.pose
+        started_s = self.t
         self.moves.append((start, target, speed))
         distance = start.translation_error_mm(target)
         step_mm = STEP_MM if speed < APPROACH_MM_S else max(STEP_MM, distance / 10.0)
@@ -78,14 +79,18 @@ class FakeCell(Node):
                 fb = MoveLinear.Feedback(progress=f)
                 handle.publish_feedback(fb)
             time.sleep(0.003)   # best-effort profiles: do not outrun the subscriber
+        finished_s = self.t
         # a few more poses so that the last profiles get tagged
         for _ in range(3):
             self.t += dt
             self.pose_pub.publish(pose_to_stamped(self.pose, 'base', seconds_to_stamp(self.t)))
         handle.succeed()
+        # the path's cycles, as the bridge reports them
         return MoveLinear.Result(success=True, message='done',
                                  final_pose=pose_to_stamped(self.pose, 'base',
-                                                            seconds_to_stamp(self.t)))
+                                                            seconds_to_stamp(self.t)),
+                                 started=seconds_to_stamp(started_s),
+                                 finished=seconds_to_stamp(finished_s))
 
     def _publish_profile(self, tcp: Pose, stamp_s: float):
         profile = self.model.render(tcp @ HAND_LASER, rng=self.rng)

@@ -591,3 +591,43 @@ def test_profile_rate_changes_take_the_next_profile_and_reject_bad_rates(scene, 
     assert math.isclose(stamps[0] * 50.0, round(stamps[0] * 50.0), abs_tol=1e-6)
     with pytest.raises(ValueError, match='profile rate'):
         world.set_profile_rate(0.0)
+
+
+# --- welder: the I/O channels -------------------------------------------------------
+
+
+def test_the_outputs_strike_and_stop_the_arc_and_the_inputs_report_it(scene, truth, joint):
+    from weld_rsi_bridge.welder_channels import WelderOutputs
+    world = make_world(scene, truth)
+    drive = Driver(world)
+    arc = WelderOutputs(arc_on=True, gas=True, wire_feed_m_min=ARC.wire_feed_mm_s * 0.06,
+                        current_a=ARC.current_a, voltage_v=ARC.voltage_v)
+    # away from the work the arc-on output strikes nothing, and says why
+    far = tcp_at(joint, 0.0, 60.0, 40.0)
+    drive.step(far)
+    events = world.cycle(drive.next_time_s, far.rotation, far.position_mm, False, arc)
+    assert events.messages and 'mm above the work' in events.messages[0]
+    assert not world.inputs.arc_established and world.inputs.process_ready
+    off = WelderOutputs(wire_feed_m_min=arc.wire_feed_m_min)
+    world.cycle(drive.next_time_s, far.rotation, far.position_mm, False, off)
+    # at the work: established in that cycle, with the set-points
+    near = tcp_at(joint, 0.0, 60.0, 3.0)
+    drive.step(near)
+    world.cycle(drive.next_time_s, near.rotation, near.position_mm, False, arc)
+    assert world.inputs.arc_established
+    assert world.status().arc.wire_feed_mm_s == pytest.approx(ARC.wire_feed_mm_s)
+    # unchanged outputs (None) leave it burning; the falling edge stops it
+    world.cycle(drive.next_time_s, near.rotation, near.position_mm, False, None)
+    assert world.status().arc is not None
+    world.cycle(drive.next_time_s, near.rotation, near.position_mm, False, off)
+    assert world.status().arc is None and not world.inputs.arc_established
+    assert deposited_volume_mm3(world, joint) > 0.0
+    # the touch-sense output switches the wire-touch input, live at the plate
+    top = joint.groove.thickness_mm
+    plate = tcp_at(joint, -30.0, 60.0, top - 0.5)
+    drive.step(plate)
+    sense = WelderOutputs(touch_sense=True, wire_feed_m_min=arc.wire_feed_m_min)
+    world.cycle(drive.next_time_s, plate.rotation, plate.position_mm, False, sense)
+    assert world.inputs.wire_touch
+    world.cycle(drive.next_time_s, plate.rotation, plate.position_mm, False, off)
+    assert not world.inputs.wire_touch

@@ -91,6 +91,7 @@ def test_exact_rob_xml(pc_relative):
         r'B="90\.000000" C="0\.000000"/><RSol X="350\.000000" Y="200\.000000" Z="150\.000000" '
         r'A="-?0\.000000" B="90\.000000" C="0\.000000"/><AIPos( A\d="-?\d+\.\d{6}"){6}/>'
         r'<ASPos( A\d="-?\d+\.\d{6}"){6}/><Delay D="\d+"/><Digout o1="0" o2="0" o3="0"/>'
+        r'<Digin i1="0" i2="0" i3="0"/>'
         r'<IPOC>\d+</IPOC></Rob>', text), text
     assert '" />' not in text
 

@@ -31,7 +31,8 @@ from std_srvs.srv import Trigger
 
 from weld_bringup.job import (JobError, JobSettings, JobState, above, along_wire, job_progress,
                               seam_frame_from_line, translate_in_frame)
-from weld_core.conversions import msg_to_point, msg_to_pose, pose_to_msg, pose_to_stamped
+from weld_core.conversions import (msg_to_point, msg_to_pose, pose_to_msg, pose_to_stamped,
+                                   stamp_to_seconds)
 from weld_core.frames import Pose
 from weld_core.action_client import ThreadSafeActionClient
 from weld_core.async_wait import run_in_thread
@@ -545,23 +546,19 @@ class Sequencer(Node):
         self._move_to(above(approach, seam_frame, settings.clearance_mm), settings)
         self._move_to(approach, settings)
         self._move_to(start, settings)
-        arc = SetArc.Request(arc_on=True, wire_feed_speed=weld_pass.wire_feed_speed,
-                             current=weld_pass.current, voltage=weld_pass.voltage)
-        response = self._call(self._set_arc, arc, 'set_arc', JobState.WELDING)
-        if not response.success:
-            raise JobError(JobState.WELDING, f'arc did not strike: {response.message}')
+        # the bridge strikes the arc in the pass's first RSI cycle, starts the path
+        # once the welder reports it established and stops it in the last cycle
         self._arc_on = True
-        started = self.get_clock().now()
         try:
-            weave_axis = seam_frame.rotation[:, 0]
-            self._move_to(end, settings, speed_mm_s=weld_pass.travel_speed / MM,
-                          weave_width_mm=weld_pass.weave_width / MM,
-                          weave_frequency_hz=weld_pass.weave_frequency or
-                          settings.weave_frequency_hz,
-                          weave_axis=weave_axis, state=JobState.WELDING)
+            result = self._move_to(end, settings, speed_mm_s=weld_pass.travel_speed / MM,
+                                   weave_width_mm=weld_pass.weave_width / MM,
+                                   weave_frequency_hz=weld_pass.weave_frequency or
+                                   settings.weave_frequency_hz,
+                                   weave_axis=seam_frame.rotation[:, 0], state=JobState.WELDING,
+                                   arc=weld_pass)
         finally:
-            self._arc_off()
-        arc_time_s = (self.get_clock().now() - started).nanoseconds * 1e-9
+            self._arc_on = False
+        arc_time_s = stamp_to_seconds(result.finished) - stamp_to_seconds(result.started)
         self._set_status(JobState.RETRACTING)
         retract = along_wire(end, -settings.retract_mm)
         self._move_to(retract, settings)
@@ -694,7 +691,15 @@ class Sequencer(Node):
     def _move_to(self, target: Pose, settings: JobSettings, speed_mm_s: float | None = None,
                  weave_width_mm: float = 0.0, weave_frequency_hz: float = 0.0,
                  weave_axis: np.ndarray | None = None,
-                 state: JobState | None = None) -> None:
+                 state: JobState | None = None, arc=None):
+        """One linear move through the bridge; ``arc`` (a WeldPass) makes it weld.
+
+        Returns:
+            The MoveLinear result.
+
+        Raises:
+            JobError: The move failed (the bridge's reason in the message).
+        """
         speed = speed_mm_s or settings.move_speed_mm_s
         goal = MoveLinear.Goal(
             target=pose_to_stamped(target, 'base', self.get_clock().now().to_msg()),
@@ -702,6 +707,11 @@ class Sequencer(Node):
             weave_width=weave_width_mm * MM,
             weave_frequency=weave_frequency_hz if weave_width_mm > 0 else 0.0,
             weave_pattern='sine' if weave_width_mm > 0 else '')
+        if arc is not None:
+            goal.arc_on = True
+            goal.wire_feed_speed = arc.wire_feed_speed
+            goal.current = arc.current
+            goal.voltage = arc.voltage
         if weave_axis is not None:
             goal.weave_axis = Vector3(x=float(weave_axis[0]), y=float(weave_axis[1]),
                                       z=float(weave_axis[2]))
@@ -711,6 +721,7 @@ class Sequencer(Node):
             raise JobError(step, f'move failed: {result.message}',
                            joint_fatal=not self._robot_connected)
         self._last_final_pose = msg_to_pose(result.final_pose.pose)
+        return result
 
 
 def _with_fill(empty_groove, rescan):

@@ -56,7 +56,8 @@ from weld_laser.conversions import profile_to_msg, scan_to_features_msg, seam_pa
 from weld_laser.profile_features import ExtractionParams, extract_profile_features, warm_up
 from weld_laser.seam_scan import (PoseBuffer, PoseInterpolationError, SeamScanError,
                                   TaggedProfile, cross_section_profile, evaluate_scan,
-                                  measured_groove, tag_profile, thin_profiles)
+                                  measured_groove, profiles_in_legs, tag_profile,
+                                  thin_profiles)
 
 MM = 1e-3
 #: The TCP relative to the seam line during a scan (KUKA X, Y, Z mm, A, B, C deg):
@@ -397,16 +398,21 @@ class LaserProfilerNode(Node):
                                  else None)
         try:
             travelled = 0.0
+            windows = []
             for target, direction in legs:
-                # legs are told apart in the stamps' own clock (the robot's): a leg
-                # begins after the newest TCP pose seen before its move starts
+                # while it runs, a profile is taken for the leg begun after the newest
+                # TCP pose seen before its move was sent; the move's result then gives
+                # the leg's exact cycles, in the stamps' own clock (the robot's)
                 with self._lock:
                     self._legs.append((self._poses.latest_stamp_s, direction))
-                await self._move_to(goal_handle, target, speed_mm_s,
-                                    base_distance_mm=travelled, leg_mm=length_mm)
+                move = await self._move_to(goal_handle, target, speed_mm_s,
+                                           base_distance_mm=travelled, leg_mm=length_mm)
+                leg_end_s = stamp_to_seconds(move.finished)
+                if leg_end_s <= 0.0:
+                    raise SeamScanError('move_linear reported no cycles for the leg (its '
+                                        'result has no started/finished stamps)')
+                windows.append((stamp_to_seconds(move.started), leg_end_s, direction))
                 # profiles of the leg's last millimetres may still be on their way
-                with self._lock:
-                    leg_end_s = self._poses.latest_stamp_s
                 if not await wait_until(self, lambda: self._profiled_until(leg_end_s), 3.0):
                     self.get_logger().warning(
                         f'no profile stamped after {leg_end_s:.3f} s within 3 s: the end of '
@@ -415,7 +421,7 @@ class LaserProfilerNode(Node):
             # profiles stamped before the last pose still wait for a later pose
             await wait_until(self, self._nothing_pending, 1.0)
             with self._lock:
-                tagged = sorted(self._recording, key=lambda t: t.stamp_s)
+                tagged = profiles_in_legs(self._recording, windows)
                 unposed = self._unposed
         finally:
             with self._lock:
@@ -456,7 +462,8 @@ class LaserProfilerNode(Node):
             return not self._pending
 
     async def _move_to(self, goal_handle, target: Pose, speed_mm_s: float,
-                       base_distance_mm: float = 0.0, leg_mm: float = 0.0) -> None:
+                       base_distance_mm: float = 0.0, leg_mm: float = 0.0):
+        """Move through the bridge; returns its MoveLinear result (raises SeamScanError)."""
         goal = MoveLinear.Goal(
             target=pose_to_stamped(target, 'base', self.get_clock().now().to_msg()),
             speed=speed_mm_s * MM,
@@ -487,6 +494,7 @@ class LaserProfilerNode(Node):
         move = result_future.result().result
         if not move.success:
             raise SeamScanError(f'move_linear failed: {move.message}')
+        return move
 
 
 class _Cancelled(Exception):

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.ndimage import median_filter
@@ -201,6 +201,31 @@ def tag_profile(stamp_s: float, features: ProfileFeatures, tcp_pose: Pose,
         line = reference.transform_points(cross_section_point(0.0, line_z, s_in_ref))[0]
     return TaggedProfile(stamp_s, features, tcp_pose, seam, line, direction, tilt,
                          None if reference is None else reference.inverse() @ b_h_s)
+
+
+def profiles_in_legs(profiles: Sequence[TaggedProfile],
+                     legs: Sequence[tuple[float, float, int]]) -> list[TaggedProfile]:
+    """The profiles taken while the scan's legs moved, each with its leg's direction.
+
+    The legs are told apart by the robot's own account of each move (the cycle
+    its path started and the one it ended), so a profile taken while the robot
+    rested between legs, however long that rest lasted, belongs to none.
+
+    Args:
+        profiles: Tagged profiles, any order.
+        legs: (start s, end s, direction) of each leg, in the profiles' clock.
+
+    Returns:
+        The profiles within a leg (inclusive), in stamp order.
+    """
+    kept = []
+    for profile in sorted(profiles, key=lambda t: t.stamp_s):
+        for start_s, end_s, direction in legs:
+            if start_s <= profile.stamp_s <= end_s:
+                kept.append(profile if profile.direction == direction else
+                            replace(profile, direction=direction))
+                break
+    return kept
 
 
 def iqr_keep(values: np.ndarray, k: float = 1.5) -> np.ndarray:

@@ -14,6 +14,13 @@ Each cycle:
    it at ``correction_rate`` and is added on top of the path, never to the
    profile itself, so the profile is not distorted.
 3. Weave offset on top.
+3a. Arc (a move that welds, :attr:`MoveHandle.arc`): the move's first cycle
+   switches the welder's outputs on and holds the pose until the robot's
+   datagram reports the arc established; then the path runs. An arc that does
+   not establish within ``arc_start_timeout_s`` fails the move before it moves;
+   one lost for ``arc_loss_s`` during the path stops it on a ramp. The cycle the
+   path ends switches the arc off. Strike, weld and stop are thus counted in
+   cycles of the robot's clock, never in the PC's latency.
 4. Safety: the step from the last commanded pose is checked
    (:func:`~weld_rsi_bridge.safety.step_violation`); a violation holds and faults.
 5. Reply: ``#ABSOLUTE``: the correction from the RSI start pose (``RSol``);
@@ -38,6 +45,7 @@ from __future__ import annotations
 import collections
 import math
 import threading
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -49,6 +57,7 @@ from weld_rsi_bridge.protocol import (CARTESIAN_AXES, Datagram, RsiConfig, corre
                                       frame_to_rp, sen_format)
 from weld_rsi_bridge.safety import SafetyLimits, check_move, step_violation
 from weld_rsi_bridge.trajectory import LinearMove, WeaveSpec
+from weld_rsi_bridge.welder_channels import NO_INPUTS, NO_OUTPUTS, WelderChannels, WelderOutputs
 
 MODES = ('relative', 'absolute')
 # A resumed robot further than this from the last command has been moved by someone else.
@@ -71,6 +80,11 @@ class MoveHandle:
         progress: 0..1 so far.
         remaining_mm: Straight-line distance left, mm.
         current_frame: Latest measured RIst.
+        arc: The welder's outputs while the move welds (arc on and its set-points);
+            None for a move without the arc.
+        started_ipoc: IPOC of the cycle the path started (after the strike), None before.
+        finished_ipoc: IPOC of the cycle the move ended (success or not), None before.
+        started_wall_s, finished_wall_s: Wall clock (time.time) at those cycles, s.
     """
 
     move: LinearMove
@@ -83,6 +97,15 @@ class MoveHandle:
     progress: float = 0.0
     remaining_mm: float = 0.0
     current_frame: tuple[float, ...] | None = None
+    arc: WelderOutputs | None = None
+    started_ipoc: int | None = None
+    finished_ipoc: int | None = None
+    started_wall_s: float = math.nan
+    finished_wall_s: float = math.nan
+    # the arc's phase: None (not started), 'strike', 'weld' or 'ended'
+    arc_phase: str | None = None
+    arc_cycles: int = 0
+    arc_fault: str = ''
 
 
 @dataclass(frozen=True)
@@ -125,7 +148,8 @@ class RsiController:
 
     def __init__(self, config: RsiConfig, mode: str = 'relative', cycle_s: float = 0.004,
                  limits: SafetyLimits | None = None, stop_key: str = 'Stop',
-                 rotation_speed_deg_s: float = 60.0):
+                 rotation_speed_deg_s: float = 60.0, welder: WelderChannels | None = None,
+                 arc_start_timeout_s: float = 1.0, arc_loss_s: float = 0.02):
         """Set up the controller.
 
         Args:
@@ -136,10 +160,16 @@ class RsiController:
             stop_key: RECEIVE field that carries the RSI stop signal (``Stop``);
                 if the config has no such field, a stop only holds the robot.
             rotation_speed_deg_s: Highest orientation speed of moves, deg/s.
+            welder: Where the welder's signals are in the datagrams (None: no
+                welder, moves with the arc are refused).
+            arc_start_timeout_s: Longest strike: the arc must be established
+                this long after the outputs went on, s.
+            arc_loss_s: An arc reported out for this long during a pass is lost, s.
 
         Raises:
             MoveRejected: Unknown mode.
-            RsiConfigError: RECEIVE lacks the RKorr fields.
+            RsiConfigError: RECEIVE lacks the RKorr fields, or the welder's
+                channels are not in the configuration.
         """
         from weld_rsi_bridge.errors import RsiConfigError
         if mode not in MODES:
@@ -165,7 +195,19 @@ class RsiController:
         self._snapshot_args: tuple | None = None
         self._snapshot_cache = ControllerSnapshot()
         self.digital_outputs = 0
+        self.welder = welder
+        if welder is not None:
+            welder.check(config)
+        self._welder_index = [(keys.index(k), k) for k in welder.output_fields] if welder else []
+        self._arc_start_cycles = max(1, math.ceil(arc_start_timeout_s / self.cycle_s - 1e-9))
+        self._arc_loss_cycles = max(1, math.ceil(arc_loss_s / self.cycle_s - 1e-9))
+        self.arc_start_timeout_s = float(arc_start_timeout_s)
         self._reset_state()
+
+    @property
+    def input_fields(self) -> tuple[str, ...]:
+        """SEND fields this controller reads besides RIst, RSol and Delay (the welder's inputs)."""
+        return self.welder.input_fields if self.welder is not None else ()
 
     # --- thread-safe interface -------------------------------------------------
 
@@ -174,7 +216,8 @@ class RsiController:
 
         Commands: ``('move', MoveHandle)``, ``('cancel', MoveHandle)``,
         ``('correct', translation_mm (3,), rotvec_deg (3,))``, ``('stop', reason)``,
-        ``('reset',)``, ``('clear_correction',)``, ``('gap',)``, ``('limits', SafetyLimits)``.
+        ``('reset',)``, ``('clear_correction',)``, ``('gap',)``, ``('limits', SafetyLimits)``,
+        ``('welder', WelderOutputs)`` (outside a move that welds, which owns the outputs).
         """
         self._commands.append(command)
 
@@ -233,14 +276,26 @@ class RsiController:
         self._last_measured: tuple[float, ...] | None = None
         self._prepared: tuple | None = None
         self._prepared_head: bytes | None = None
+        self._welder_out = NO_OUTPUTS
+        self._welder_in = NO_INPUTS
+        self._welder_values: tuple = (None, [])
 
     def _finish(self, handle: MoveHandle, success: bool, message: str,
                 frame: tuple[float, ...] | None) -> None:
         handle.success = success
         handle.message = message
         handle.final_frame = frame
+        handle.finished_ipoc = self._last_ipoc
+        handle.finished_wall_s = time.time()
+        if handle.arc_phase in ('strike', 'weld'):
+            self._arc_off()
         handle.done.set()
         self.finished.append(handle)
+
+    def _arc_off(self) -> None:
+        self._welder_out = WelderOutputs(wire_feed_m_min=self._welder_out.wire_feed_m_min,
+                                         current_a=self._welder_out.current_a,
+                                         voltage_v=self._welder_out.voltage_v)
 
     def _abort_move(self, message: str, frame: tuple[float, ...] | None) -> None:
         if self._handle is not None:
@@ -261,8 +316,14 @@ class RsiController:
                           and np.allclose(handle.move.start_rotation, self._nom_r, atol=1e-9)):
                     self._finish(handle, False, 'the nominal pose changed since the move was '
                                  'planned; plan it again', measured)
+                elif handle.arc is not None and self.welder is None:
+                    self._finish(handle, False, 'this bridge has no welder channels '
+                                 '(welder_io_file): it cannot weld', measured)
                 else:
                     self._handle = handle
+                    if handle.arc is not None:
+                        handle.arc_phase = 'strike'
+                        self._welder_out = handle.arc
             elif kind == 'cancel':
                 if self._handle is command[1]:
                     self._handle.move.cancel()
@@ -289,6 +350,9 @@ class RsiController:
                 self._gap = True
             elif kind == 'limits':
                 self.limits = command[1]
+            elif kind == 'welder':
+                if not (self._handle is not None and self._handle.arc_phase in ('strike', 'weld')):
+                    self._welder_out = command[1]
 
     def _add_correction(self, translation_mm: np.ndarray, rotvec_deg: np.ndarray) -> None:
         if not (np.all(np.isfinite(translation_mm)) and np.all(np.isfinite(rotvec_deg))):
@@ -336,9 +400,22 @@ class RsiController:
             values = list(self._last_values)
         else:
             values = list(self._template)
+        self._write_signals(values)
+        return self.format.format(tuple(values), ipoc)
+
+    def _write_signals(self, values: list) -> None:
+        """The stop signal, the digital outputs and the welder's fields into reply values."""
         if self._stop_index is not None:
             values[self._stop_index] = int(self._stopped)
-        return self.format.format(tuple(values), ipoc)
+        if self._dio_index is not None:
+            values[self._dio_index] = int(self.digital_outputs)
+        if self._welder_index:
+            state = (self._welder_out, int(self.digital_outputs))
+            if self._welder_values[0] != state:     # encoded once per change, not per cycle
+                encoded = self.welder.encode_outputs(state[0], {'DiO': state[1]})
+                self._welder_values = (state, [(i, encoded[k]) for i, k in self._welder_index])
+            for index, value in self._welder_values[1]:
+                values[index] = value
 
     # --- the prepared-ahead fast path -------------------------------------------
 
@@ -437,6 +514,8 @@ class RsiController:
                 self._resync(measured, unapplied)
         self._gap = False
         self._last_delay = delay
+        if self.welder is not None:
+            self._welder_in = self.welder.decode_inputs(datagram.values)
         self._drain(measured)
         self._cycles += 1
         self._complete_finishing(measured)
@@ -471,7 +550,8 @@ class RsiController:
             want_r, want_p = self._cmd_r, self._cmd_p
         else:
             weave = None
-            if handle is not None:
+            if handle is not None and not (handle.arc_phase == 'strike'
+                                           and not self._welder_in.arc_established):
                 nom_r, nom_p, weave = handle.move.peek()
                 advance = True
             if corr_pending:
@@ -496,10 +576,7 @@ class RsiController:
         values = list(self._template)
         for index, value in zip(self._korr_index, correction):
             values[index] = value
-        if self._stop_index is not None:
-            values[self._stop_index] = int(self._stopped)
-        if self._dio_index is not None:
-            values[self._dio_index] = int(self.digital_outputs)
+        self._write_signals(values)
         return (values, want_r, want_p, nom_r, nom_p, corr_r, corr_p, corr_pending, slewed,
                 advance, violation)
 
@@ -512,6 +589,8 @@ class RsiController:
             self._fault = f'refused: {violation}'
             self._abort_move(self._fault, measured)
             handle = None
+        elif handle is not None and handle.arc_phase is not None:
+            handle = self._arc_cycle(handle, advance)
         elif advance and handle is not None:
             handle.move.advance()
         self._nom_r, self._nom_p = nom_r, nom_p
@@ -525,9 +604,43 @@ class RsiController:
             if handle.move.done:
                 self._finishing = handle     # completed on the next datagram, from measured RIst
                 self._handle = None
+                if handle.arc_phase == 'weld':
+                    handle.arc_phase = 'ended'   # the next reply switches the arc off
+                    self._arc_off()
         self._nominal = (self._nom_r, self._nom_p)
         self._cmd_r, self._cmd_p = want_r, want_p
         self._last_values = values
+
+    def _arc_cycle(self, handle: MoveHandle, advance: bool) -> MoveHandle | None:
+        """One applied cycle of a move with the arc; returns the handle, None when it failed."""
+        if handle.arc_phase == 'strike':
+            if not advance:
+                handle.arc_cycles += 1
+                if handle.arc_cycles >= self._arc_start_cycles:
+                    self._abort_move(f'arc not established within {self.arc_start_timeout_s:g} s '
+                                     'of arc on: no motion', self._last_measured)
+                    return None
+                return handle
+            handle.arc_phase = 'weld'
+            handle.arc_cycles = 0
+        elif handle.arc_phase == 'weld':
+            if self._welder_in.arc_established:
+                handle.arc_cycles = 0
+            else:
+                handle.arc_cycles += 1
+                if handle.arc_cycles >= self._arc_loss_cycles:
+                    done_mm = handle.move.distance_mm
+                    handle.arc_fault = (f'arc lost after {done_mm:.1f} mm of the pass: '
+                                        'motion stopped, arc off')
+                    handle.arc_phase = 'ended'
+                    self._arc_off()
+                    handle.move.cancel()
+        if advance:
+            if handle.started_ipoc is None:
+                handle.started_ipoc = self._last_ipoc
+                handle.started_wall_s = time.time()
+            handle.move.advance()
+        return handle
 
     def _complete_finishing(self, measured: tuple[float, ...]) -> None:
         if self._finishing is not None:
@@ -562,7 +675,9 @@ class RsiController:
         handle.progress = handle.move.progress
         handle.remaining_mm = handle.move.remaining_mm
         handle.current_frame = measured
-        if handle.move.cancelled:
+        if handle.arc_fault:
+            self._finish(handle, False, handle.arc_fault, measured)
+        elif handle.move.cancelled:
             self._finish(handle, False, 'cancelled', measured)
         else:
             self._finish(handle, True, '', measured)

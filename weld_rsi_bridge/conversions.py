@@ -17,7 +17,9 @@ from weld_core.frames import kuka_abc_to_quaternion
 from weld_core.units import MM_PER_M
 from weld_interfaces.msg import PoseCorrection, RobotState
 from weld_rsi_bridge.controller import ControllerSnapshot
+from weld_rsi_bridge.errors import MoveRejected
 from weld_rsi_bridge.trajectory import WeaveSpec
+from weld_rsi_bridge.welder_channels import WelderOutputs
 
 
 def frame_to_stamped(frame: tuple[float, ...], stamp: Time, frame_id: str = 'base') -> PoseStamped:
@@ -52,6 +54,21 @@ def weave_from_goal(width_m: float, frequency_hz: float, pattern: str,
     return WeaveSpec(width_mm=width_m * MM_PER_M, frequency_hz=frequency_hz,
                      pattern=pattern or 'sine',
                      axis=None if norm < 1e-12 else tuple(float(v) for v in axis))
+
+
+def arc_from_goal(wire_feed_m_s: float, current_a: float, voltage_v: float) -> WelderOutputs:
+    """MoveLinear arc fields (m/s, A, V) to the welder's outputs while the move welds.
+
+    Raises:
+        MoveRejected: A set-point that is not finite, or no wire feed.
+    """
+    values = (wire_feed_m_s, current_a, voltage_v)
+    if not all(math.isfinite(v) for v in values) or wire_feed_m_s <= 0.0 or \
+            current_a < 0.0 or voltage_v < 0.0:
+        raise MoveRejected(f'arc set-points {values} (wire feed m/s, A, V): the wire feed must '
+                           'be > 0, all finite and none negative')
+    return WelderOutputs(arc_on=True, gas=True, wire_feed_m_min=wire_feed_m_s * 60.0,
+                         current_a=float(current_a), voltage_v=float(voltage_v))
 
 
 def state_to_msg(snapshot: ControllerSnapshot, stamp: Time, *, connected: bool, mode: str,

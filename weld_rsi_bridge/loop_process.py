@@ -13,14 +13,17 @@ server's (``port``, ``connected``, counters, ``events``, ``heartbeat``,
 The link is one ``AF_UNIX`` ``SOCK_SEQPACKET`` socket pair (one pickled tuple
 per message, order kept):
 
-* node -> loop: commands (``('move', id, spec)``, ``('cancel', id)``,
+* node -> loop: commands (``('move', id, spec, arc)``, ``('cancel', id)``,
   ``('correct', ...)``, ``('stop', reason)``, ``('reset',)``,
-  ``('clear_correction',)``, ``('limits', SafetyLimits)``), ``('heartbeat',)``,
+  ``('clear_correction',)``, ``('limits', SafetyLimits)``, ``('welder', outputs)``),
+  ``('heartbeat',)``,
   ``('settings', watchdog_s, ros_timeout_s)``, ``('shutdown', send_stop, linger_s)``.
   The loop reads them without blocking after each reply, before it prepares
   the next one, so a command takes effect within two cycles.
-* loop -> node: ``('state', ...)`` every ``state_every`` replies (dropped, never
-  waited for, when the node does not read), ``('done', id, ...)`` when a move
+* loop -> node: ``('state', ...)`` once per ``state_every`` cycles of the robot's
+  clock (the first cycle whose IPOC enters the next window of ``state_every``
+  cycles, so that the states fall on the same cycles however the replies went;
+  dropped, never waited for, when the node does not read), ``('done', id, ...)`` when a move
   ends and ``('event', text)`` (queued until the node reads them).
 
 The UDP socket is bound by the node (so a bad port fails there) and handed to
@@ -43,7 +46,6 @@ import socket
 import subprocess
 import sys
 import threading
-import time
 from collections.abc import Callable
 
 import numpy as np
@@ -53,6 +55,7 @@ from weld_rsi_bridge.errors import MoveRejected, RsiConfigError
 from weld_rsi_bridge.protocol import RsiConfig
 from weld_rsi_bridge.safety import SafetyLimits, check_move
 from weld_rsi_bridge.trajectory import LinearMove, WeaveSpec
+from weld_rsi_bridge.welder_channels import WelderChannels
 
 _MAX_MESSAGE = 1 << 16
 # Snapshots and poses cross the link as plain tuples: a dataclass or a numpy array
@@ -90,7 +93,8 @@ class _ChildLink:
         self.handles: dict[int, MoveHandle] = {}
         self.outbox: collections.deque[bytes] = collections.deque()
         self.dropped_states = 0
-        self._count = 0
+        self._window_ms = self.state_every * server.controller._cycle_ms
+        self._last_window: int | None = None
         self._events_seen = 0
 
     def _poll(self) -> None:
@@ -111,14 +115,15 @@ class _ChildLink:
             if kind == 'heartbeat':
                 server.heartbeat()
             elif kind == 'move':
-                _, move_id, spec = message
+                _, move_id, spec, arc = message
                 try:
-                    handle = MoveHandle(LinearMove(*spec))
+                    handle = MoveHandle(LinearMove(*spec), arc=arc)
                 except MoveRejected as exc:
                     self._send_important(('done', move_id, False, f'refused: {exc}', None,
                                           float('nan'), float('nan'), 0.0, 0.0,
                                           _pack_snapshot(controller.snapshot),
-                                          _pack_nominal(controller._nominal)))
+                                          _pack_nominal(controller._nominal),
+                                          (None, None, float('nan'), float('nan'))))
                     continue
                 handle.move_id = move_id
                 self.handles[move_id] = handle
@@ -179,13 +184,17 @@ class _ChildLink:
                                   handle.final_frame, handle.position_error_mm,
                                   handle.orientation_error_deg, handle.progress,
                                   handle.remaining_mm, _pack_snapshot(controller.snapshot),
-                                  _pack_nominal(controller._nominal)))
+                                  _pack_nominal(controller._nominal),
+                                  (handle.started_ipoc, handle.finished_ipoc,
+                                   handle.started_wall_s, handle.finished_wall_s)))
         while server.events:
             self._send_important(('event', server.events.popleft()))
-        self._count += 1
         if not self._flush():
             return
-        if force_state or self._count % self.state_every == 0:
+        ipoc = controller._last_ipoc
+        window = ipoc // self._window_ms if ipoc is not None else None
+        if force_state or window != self._last_window:
+            self._last_window = window
             try:
                 self.ipc.send(self._state())
             except BlockingIOError:
@@ -220,7 +229,10 @@ def child_main(udp_fd: int, ipc_fd: int) -> int:
     try:
         controller = RsiController(setup['config'], setup['mode'], setup['cycle_s'],
                                    setup['limits'], stop_key=setup['stop_key'],
-                                   rotation_speed_deg_s=setup['rotation_speed_deg_s'])
+                                   rotation_speed_deg_s=setup['rotation_speed_deg_s'],
+                                   welder=setup['welder'],
+                                   arc_start_timeout_s=setup['arc_start_timeout_s'],
+                                   arc_loss_s=setup['arc_loss_s'])
     except WeldError as exc:
         ipc.send(pickle.dumps(('error', str(exc))))
         return 2
@@ -278,7 +290,9 @@ class RsiLoopProcess:
                  bind_ip: str = '0.0.0.0', port: int | None = None, robot_ip: str = '',
                  watchdog_s: float = 0.1, ros_timeout_s: float = 3.0, state_every: int = 1,
                  on_state: Callable[[RsiLoopProcess], None] | None = None,
-                 rt_priority: int = 0, start_timeout_s: float = 60.0):
+                 rt_priority: int = 0, start_timeout_s: float = 60.0,
+                 welder: WelderChannels | None = None, arc_start_timeout_s: float = 1.0,
+                 arc_loss_s: float = 0.02):
         """Bind the UDP socket, start the loop process and wait until it serves.
 
         Args:
@@ -298,6 +312,8 @@ class RsiLoopProcess:
             rt_priority: SCHED_FIFO priority of the loop process, 1..99 (0: normal
                 scheduling); where not permitted it runs normally and says so in an event.
             start_timeout_s: Wait this long for the process to serve, s.
+            welder, arc_start_timeout_s, arc_loss_s: The welder's channels and
+                the arc's timing (see :class:`RsiController`).
 
         Raises:
             OSError: The UDP socket cannot be bound.
@@ -338,7 +354,9 @@ class RsiLoopProcess:
                     'stop_key': stop_key, 'rotation_speed_deg_s': self.rotation_speed_deg_s,
                     'robot_ip': robot_ip, 'watchdog_s': watchdog_s,
                     'ros_timeout_s': ros_timeout_s, 'state_every': state_every,
-                    'rt_priority': int(rt_priority)})
+                    'rt_priority': int(rt_priority), 'welder': welder,
+                    'arc_start_timeout_s': float(arc_start_timeout_s),
+                    'arc_loss_s': float(arc_loss_s)})
         self._ipc.settimeout(start_timeout_s)
         try:
             reply = pickle.loads(self._ipc.recv(_MAX_MESSAGE) or pickle.dumps(
@@ -389,7 +407,7 @@ class RsiLoopProcess:
             spec = (m.start_rotation, m.start_position_mm, m.target_rotation,
                     m.target_position_mm, m.speed_mm_s, m.acceleration_mm_s2, m.cycle_s,
                     self.rotation_speed_deg_s, m.weave)
-            if not self._send(('move', move_id, spec)):
+            if not self._send(('move', move_id, spec, handle.arc)):
                 self._fail(move_id, 'the RSI loop process has ended')
         elif kind == 'cancel':
             self._send(('cancel', getattr(command[1], 'move_id', None)))
@@ -480,7 +498,7 @@ class RsiLoopProcess:
                         self.events.append(f'on_state failed: {exc!r}')
             elif kind == 'done':
                 (_, move_id, success, text, frame, position_error_mm, orientation_error_deg,
-                 progress, remaining_mm, snapshot, nominal) = message
+                 progress, remaining_mm, snapshot, nominal, stamps) = message
                 self._nominal = _unpack_nominal(nominal)
                 self.snapshot = ControllerSnapshot(*snapshot)
                 handle = self._handles.pop(move_id, None)
@@ -489,6 +507,8 @@ class RsiLoopProcess:
                     handle.position_error_mm = position_error_mm
                     handle.orientation_error_deg = orientation_error_deg
                     handle.progress, handle.remaining_mm = progress, remaining_mm
+                    (handle.started_ipoc, handle.finished_ipoc, handle.started_wall_s,
+                     handle.finished_wall_s) = stamps
                     if frame is not None:
                         handle.current_frame = frame
                     handle.done.set()

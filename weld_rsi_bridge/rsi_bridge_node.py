@@ -7,7 +7,8 @@ neither a stalled executor nor this process's GIL ever delays a reply, and if
 this process dies the loop sends the RSI stop signal and exits.
 
 Interfaces:
-    action ``/rsi/move_linear`` (weld_interfaces/MoveLinear)
+    action ``/rsi/move_linear`` (weld_interfaces/MoveLinear; a goal with ``arc_on`` welds:
+        the welder's outputs in the reply, ``welder_io_file`` says which fields)
     topic ``/rsi/tcp_pose`` (geometry_msgs/PoseStamped, base, measured RIst, from the RSI thread)
     topic ``/rsi/state`` (weld_interfaces/RobotState)
     subscription ``/rsi/correction`` (weld_interfaces/PoseCorrection): each applied once
@@ -38,12 +39,13 @@ from weld_core.units import MM_PER_M
 from weld_interfaces.action import MoveLinear
 from weld_interfaces.msg import PoseCorrection, RobotState
 from weld_rsi_bridge.controller import MODES
-from weld_rsi_bridge.conversions import (correction_from_msg, frame_to_stamped, state_to_msg,
-                                         weave_from_goal)
+from weld_rsi_bridge.conversions import (arc_from_goal, correction_from_msg, frame_to_stamped,
+                                         state_to_msg, weave_from_goal)
 from weld_rsi_bridge.errors import MoveRejected
+from weld_rsi_bridge.loop_process import RsiLoopProcess
 from weld_rsi_bridge.protocol import load_rsi_config
 from weld_rsi_bridge.safety import SafetyLimits
-from weld_rsi_bridge.loop_process import RsiLoopProcess
+from weld_rsi_bridge.welder_channels import load_welder_channels
 
 DEFAULT_CONFIG = str(Path(__file__).resolve().parents[1] / 'config' / 'rsi' / 'sim' /
                      'RSI_EthernetConfig_relative.xml')
@@ -102,6 +104,13 @@ def _parameters() -> list[Param]:
               read_only=True),
         Param('rotation_speed_deg_s', 60.0, 'highest orientation speed of moves, deg/s',
               0.1, 720.0, read_only=True),
+        Param('welder_io_file', '', "which RSI fields carry the welder's signals "
+              '(weld_rsi_bridge.welder_channels); empty: no welder, moves with the arc are '
+              'refused', read_only=True),
+        Param('arc_start_timeout_s', 1.0, 'a move that welds fails, before it moves, when the '
+              'arc is not established this long after arc on, s', 0.01, 10.0, read_only=True),
+        Param('arc_loss_s', 0.02, 'an arc reported out this long during a pass is lost: the '
+              'move stops on a ramp, arc off, s', 0.004, 1.0, read_only=True),
         Param('workspace_min_mm', [-600.0, -600.0, -100.0],
               'lower corner of the allowed TCP box in base, mm'),
         Param('workspace_max_mm', [600.0, 600.0, 700.0],
@@ -119,6 +128,8 @@ class RsiBridgeNode(Node):
         declare(self, _parameters())
         config_path = self.get_parameter('rsi_config').value
         config = load_rsi_config(config_path)
+        welder_file = self.get_parameter('welder_io_file').value
+        welder = load_welder_channels(welder_file) if welder_file else None
         cycle_ms = self.get_parameter('cycle_ms').value
         self._mode = self.get_parameter('correction_mode').value
         if self._mode not in MODES:
@@ -142,7 +153,9 @@ class RsiBridgeNode(Node):
             watchdog_s=self.get_parameter('watchdog_ms').value / 1000.0,
             ros_timeout_s=self.get_parameter('ros_timeout_s').value,
             state_every=self.get_parameter('pose_publish_every_n').value,
-            on_state=self._publish_pose, rt_priority=self.get_parameter('rt_priority').value)
+            on_state=self._publish_pose, rt_priority=self.get_parameter('rt_priority').value,
+            welder=welder, arc_start_timeout_s=self.get_parameter('arc_start_timeout_s').value,
+            arc_loss_s=self.get_parameter('arc_loss_s').value)
         self.controller = self.server
         if not self.controller.has_stop_signal:
             self.get_logger().warning(f'RECEIVE of {config_path} has no '
@@ -205,10 +218,12 @@ class RsiBridgeNode(Node):
 
     # --- loop link callback (its reader thread) ----------------------------------------
 
-    def _stamp(self, ipoc: int | None = None):
-        """Stamp of a message: IPOC / 1000 s (stamp_from_ipoc) or the node clock."""
+    def _stamp(self, ipoc: int | None = None, wall_s: float | None = None):
+        """Stamp of a message: IPOC / 1000 s (stamp_from_ipoc), else ``wall_s`` or the node clock."""
         if self._stamp_from_ipoc:
             return seconds_to_stamp((self.server.snapshot.ipoc if ipoc is None else ipoc) / 1000.0)
+        if wall_s is not None:
+            return seconds_to_stamp(wall_s)
         return self.get_clock().now().to_msg()
 
     def _publish_pose(self, server: RsiLoopProcess) -> None:
@@ -295,6 +310,8 @@ class RsiBridgeNode(Node):
             handle = self.controller.plan_move(target.rotation, target.position_mm,
                                                goal.speed * MM_PER_M, goal.acceleration * MM_PER_M,
                                                weave)
+            if goal.arc_on:
+                handle.arc = arc_from_goal(goal.wire_feed_speed, goal.current, goal.voltage)
         except (MoveRejected, ConversionError, WeldError) as exc:
             self.get_logger().error(f'move refused: {exc}')
             result.success = False
@@ -317,6 +334,10 @@ class RsiBridgeNode(Node):
         if handle.final_frame is not None:
             result.final_pose = frame_to_stamped(handle.final_frame, self._stamp())
         result.position_error = handle.position_error_mm / MM_PER_M
+        if handle.started_ipoc is not None:
+            result.started = self._stamp(handle.started_ipoc, handle.started_wall_s)
+        if handle.finished_ipoc is not None:
+            result.finished = self._stamp(handle.finished_ipoc, handle.finished_wall_s)
         result.orientation_error = math.radians(handle.orientation_error_deg)
         if handle.success:
             goal_handle.succeed()

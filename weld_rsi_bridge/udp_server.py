@@ -4,7 +4,8 @@ The loop answers from a reply prepared ahead
 (:meth:`~weld_rsi_bridge.controller.RsiController.prepare`): when a datagram
 from the robot's address matches the expected layout exactly (one compiled
 regex, :meth:`~weld_rsi_bridge.protocol.DatagramFormat.matcher`), has a new
-IPOC and the same Delay (and RSol) as the last one, the IPOC's bytes are
+IPOC and the same Delay (and RSol, and the inputs the controller reads) as
+the last one, the IPOC's bytes are
 spliced into the prepared reply and sent at once; the controller's
 bookkeeping, the callbacks and the planning of the next reply come after the
 send. Every other datagram from the robot takes the general path: the strict
@@ -141,6 +142,10 @@ class RsiServer:
         watch = [self._delay_group] if self._delay_group else []
         if controller.mode == 'absolute':
             watch += [keys.index(f'RSol.{a}') + 1 for a in CARTESIAN_AXES if f'RSol.{a}' in keys]
+        # the inputs the controller reads (the welder's): a change takes the general path
+        watch += [keys.index(k) + 1 for k in controller.input_fields if k in keys]
+        self._elements = _BRIDGE_ELEMENTS + tuple(
+            dict.fromkeys(k.partition('.')[0] for k in controller.input_fields))
         self._watch = tuple(watch)
         self._ipoc_group = len(keys) + 1
         self._tail = controller.format.tail
@@ -250,7 +255,7 @@ class RsiServer:
                 continue
             self.received += 1
             try:
-                datagram = parse_datagram(data, 'Rob', _BRIDGE_ELEMENTS)
+                datagram = parse_datagram(data, 'Rob', self._elements)
                 if watchdog.expired(now):
                     controller.mark_gap()
                 reply = controller.step(datagram)

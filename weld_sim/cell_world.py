@@ -6,7 +6,11 @@ steps the welder (deposit, arc break, touch input) and takes the profiler's
 and the camera's samples that fall due. Requests from the graph (arc on and
 off, touch sensing, profile transfer, a camera trigger) take the world's lock
 and act at the TCP of the latest cycle, so nothing can move between a check
-and its effect.
+and its effect. The welder's I/O channels (:mod:`weld_rsi_bridge.welder_channels`)
+come with the cycle itself: the outputs of the reply the controller applied
+in that cycle strike or stop the arc and switch touch sensing there, and
+:attr:`CellWorld.inputs` (arc established, wire touch) is what the robot's
+next datagram reports.
 
 What the world does must not depend on how long the graph took between two
 motions (in fast mode the rests last what the graph's latencies last). So the
@@ -29,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from weld_core.frames import Pose, homogeneous
+from weld_rsi_bridge.welder_channels import NO_OUTPUTS, WelderInputs, WelderOutputs
 from weld_sim.calibration import CellCalibration
 from weld_sim.camera_model import CameraRenderer, CameraSpec
 from weld_sim.errors import ArcRefusedError
@@ -215,11 +220,14 @@ class CellWorld:
         self._frame_requests: list[FrameRequest] = []
         self._pending_messages: list[str] = []
         self._deposits_changed = False
+        self._outputs = NO_OUTPUTS
+        self._io_arc = False          # the arc burns because the arc_on output says so
+        self.inputs = WelderInputs(process_ready=True)
 
     # --- the clock: one call per RSI cycle ----------------------------------------
 
     def cycle(self, sim_time_s: float, rotation: np.ndarray, position_mm: np.ndarray,
-              moving: bool = True) -> CycleEvents | None:
+              moving: bool = True, outputs: WelderOutputs | None = None) -> CycleEvents | None:
         """Step the world to one RSI cycle's instant, at the true TCP of that cycle.
 
         Args:
@@ -228,6 +236,8 @@ class CellWorld:
             position_mm: True TCP position in base, mm.
             moving: Whether the TCP moved since the previous cycle (a resting torch's
                 touch input cannot change).
+            outputs: The welder's outputs the controller applied in this cycle,
+                None when they did not change.
 
         Returns:
             What to publish, or None when nothing happened.
@@ -241,6 +251,8 @@ class CellWorld:
             if moving or self._pose is None:
                 self._rotation, self._position_mm = rotation, position_mm
                 self._pose = None
+            if outputs is not None and outputs != self._outputs:
+                self._apply_outputs(outputs)
             events = None
             if self._arc is not None:
                 self._cycles_since_deposit += 1
@@ -263,6 +275,9 @@ class CellWorld:
             if frame is not None:
                 events = events or CycleEvents()
                 events.frame = frame
+            inputs = WelderInputs(self._arc is not None, True, self._touching)
+            if inputs != self.inputs:
+                self.inputs = inputs
             if self._deposits_changed or self._pending_messages:
                 events = events or CycleEvents()
                 events.deposits_changed = self._deposits_changed
@@ -301,15 +316,42 @@ class CellWorld:
                 the work, or no cycle yet (the reason is in the message).
         """
         with self.lock:
-            sequence = self.welder.check_arc_on(self.tcp_pose(), arc.wire_feed_mm_s,
-                                                arc.current_a, arc.voltage_v)
-            if self._arc is None:
-                self.welder.reset_path()
-                self._cycles_since_deposit = 0
-            self._arc = arc
-            self._touching = False          # the touch input is dead under the arc
+            return self._strike(arc)
+
+    def _strike(self, arc: ArcSettings) -> int:
+        sequence = self.welder.check_arc_on(self.tcp_pose(), arc.wire_feed_mm_s,
+                                            arc.current_a, arc.voltage_v)
+        if self._arc is None:
+            self.welder.reset_path()
+            self._cycles_since_deposit = 0
+        self._arc = arc
+        self._touching = False          # the touch input is dead under the arc
+        self._state_due = True
+        return sequence
+
+    def _apply_outputs(self, outputs: WelderOutputs) -> None:
+        """The power source follows the controller's outputs (edges act, levels hold)."""
+        previous, self._outputs = self._outputs, outputs
+        arc = ArcSettings(outputs.wire_feed_m_min * 1000.0 / 60.0, outputs.current_a,
+                          outputs.voltage_v)
+        if outputs.arc_on and not previous.arc_on:
+            try:
+                self._strike(arc)
+                self._io_arc = True
+            except ArcRefusedError as exc:
+                self._pending_messages.append(f'arc on output: {exc}')
+        elif outputs.arc_on and self._io_arc and self._arc is not None and arc != self._arc:
+            self._arc = arc                 # the set-points followed while it burns
             self._state_due = True
-            return sequence
+        elif not outputs.arc_on and previous.arc_on:
+            if self._io_arc:
+                self._stop_arc(None)
+            self._io_arc = False
+        if outputs.touch_sense != previous.touch_sense:
+            self._touch_sensing = outputs.touch_sense
+            self._touching = outputs.touch_sense and self._arc is None and \
+                self.welder.touching(self.tcp_pose())
+            self._state_due = True
 
     def arc_off(self) -> bool:
         """Stop the arc; the metal melted since the last deposit step goes in. True if it burned."""
@@ -357,6 +399,7 @@ class CellWorld:
         if self._arc is None:             # it broke in that last step
             return True
         self._arc = None
+        self._io_arc = False
         self._state_due = True
         if reason:
             # a bead the graph did not end: the node publishes it from the cycle

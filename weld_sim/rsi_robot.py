@@ -176,7 +176,7 @@ class RsiRobot:
                  cycle_s: float = 0.004, timeout_cycles: int = 100,
                  limits: CorrectionLimits | None = None, ipoc_start: int = 435413237,
                  stop_key: str = 'Stop', model: KinematicModel | None = None,
-                 joints_every_n_cycles: int = 1):
+                 joints_every_n_cycles: int = 1, input_fields: tuple[str, ...] = ()):
         """Set up the controller (RSI active, at ``start_frame``).
 
         Args:
@@ -192,6 +192,8 @@ class RsiRobot:
             joints_every_n_cycles: Update AIPos every N moving cycles (1: every cycle;
                 more saves the inverse kinematics in fast mode; cartesian RIst is
                 always exact).
+            input_fields: SEND fields wired to the cell's I/O (the welder's
+                inputs), written by :meth:`set_inputs`.
 
         Raises:
             SimRobotError: Bad mode, cycle or timeout, or RECEIVE without RKorr.
@@ -216,6 +218,7 @@ class RsiRobot:
         if missing:
             raise SimRobotError(f'RECEIVE has no {", ".join(missing)}')
         self._holdon = holdon
+        self._inputs: dict[str, int] = {k: 0 for k in input_fields}
         self._receive_elements = tuple(dict.fromkeys(k.split('.')[0] for k in holdon))
         self.stop_key = stop_key if stop_key in holdon else None
         # Fast reader of replies in exactly the layout the PC side formats from this config.
@@ -280,7 +283,9 @@ class RsiRobot:
         plan = []
         for key in rob_format(self.config).keys:
             element, _, axis = key.partition('.')
-            if element in ('RIst', 'RSol'):
+            if key in self._inputs:
+                plan.append(('input', key))
+            elif element in ('RIst', 'RSol'):
                 plan.append((element, CARTESIAN_AXES.index(axis)))
             elif element in ('AIPos', 'ASPos'):
                 plan.append((element, JOINT_AXES.index(axis)))
@@ -306,8 +311,22 @@ class RsiRobot:
                     values.append(self.delay)
                 elif source == 'Digout':
                     values.append((self.digital_outputs >> index) & 1)
+                elif source == 'input':
+                    values.append(self._inputs[index])
             head = self._head = self.format.format_head(tuple(values))
         return head + b'%d' % self.ipoc + self.format.tail
+
+    def set_inputs(self, values: dict[str, int]) -> None:
+        """The cell's inputs for the next datagrams (fields not wired to the cell are ignored)."""
+        for key, value in values.items():
+            if key in self._inputs and self._inputs[key] != value:
+                self._inputs[key] = int(value)
+                self._head = None
+
+    @property
+    def received(self) -> dict:
+        """The RECEIVE fields applied in the last cycle (HOLDON applied on a late one)."""
+        return self._last_fields
 
     def offer_reply(self, data: bytes) -> str:
         """Take a PC reply received during the current cycle.

@@ -16,11 +16,11 @@ queue's depth in profiles) past the oldest profile it has not answered yet
 (:class:`weld_sim.pacing.AnsweredStream`); likewise at most 0.5 s past the
 oldest camera exposure still rendering. While the TCP rests, sim time runs at most
 ``rest_real_time_factor`` times the wall clock, so the graph's latencies
-between motions (an arc struck before its pass begins) last what they would on
-a real cell.
+between motions last what they would on a real cell.
 
 Interfaces (as the real devices and their drivers offer them):
-    UDP: RSI to the bridge (``rsi_config``: the controller's RSI_EthernetConfig.xml)
+    UDP: RSI to the bridge (``rsi_config``: the controller's RSI_EthernetConfig.xml),
+         with the welder's I/O in its fields (``welder.io_file``)
     topic ``/clock`` (rosgraph_msgs/Clock, fast mode, every ``clock_every_n_cycles``)
     topic ``/scancontrol_pointcloud`` (sensor_msgs/PointCloud2, the scanCONTROL driver's)
     service ``/scancontrol/profile_transfer`` (std_srvs/SetBool)
@@ -65,6 +65,7 @@ from weld_interfaces.msg import GrooveProfile, WelderState
 from weld_interfaces.srv import SetArc
 from weld_rsi_bridge.conversions import frame_to_stamped
 from weld_rsi_bridge.protocol import load_rsi_config
+from weld_rsi_bridge.welder_channels import WelderChannels, load_welder_channels
 from weld_sim.calibration import camera_from_dict, config_dir, read_yaml
 from weld_sim.camera_model import CameraSpec
 from weld_sim.cell_world import (ArcSettings, CellSettings, CellWorld, CycleEvents,
@@ -178,6 +179,9 @@ def _parameters() -> list[Param]:
               'the arc burns', 1, 1000, read_only=True),
         Param('welder.state_every_n_cycles', 25, '/welder/state every N RSI cycles (and at '
               'once when the touch input or the arc changes)', 1, 100000, read_only=True),
+        Param('welder.io_file', str(config_dir() / 'cell' / 'welder_io.yaml'), 'Which RSI '
+              'fields carry the welder\'s signals (weld_rsi_bridge.welder_channels; empty: '
+              'the welder has no I/O, only its services)', read_only=True),
     ]
 
 
@@ -189,13 +193,17 @@ class SimCellNode(Node):
         super().__init__('sim_cell', **kwargs)
         p, scene, truth, seed = start_sim_node(self, _parameters())
         try:
-            self._world, self.robot, config = self._build(p, scene, truth, seed)
+            self._channels = load_welder_channels(p['welder.io_file']) \
+                if p['welder.io_file'] else None
+            self._world, self.robot, config = self._build(p, scene, truth, seed, self._channels)
             nominal = camera_from_dict(read_yaml(Path(p['camera.camera_info_file'])),
                                        p['camera.camera_info_file'])
         except (WeldError, ValueError) as exc:
             self.get_logger().fatal(f'cannot start: {exc}')
             raise SystemExit(2) from None
         self._nominal = nominal
+        self._output_fields = self._channels.output_fields if self._channels else ()
+        self._output_values: tuple | None = None
         self._fast = p['fast_mode']
         self._clock_every = p['clock_every_n_cycles']
         self._pose_every = p['pose_every_n_cycles']
@@ -271,9 +279,12 @@ class SimCellNode(Node):
             f'profiler {p["profiler.rate_hz"]:g} Hz; camera {camera}')
 
     @staticmethod
-    def _build(p: dict, scene, truth, seed: int) -> tuple[CellWorld, RsiRobot, object]:
+    def _build(p: dict, scene, truth, seed: int, channels: WelderChannels | None
+               ) -> tuple[CellWorld, RsiRobot, object]:
         """The world and the controller from the parameters."""
         config = load_rsi_config(p['rsi_config'])
+        if channels is not None:
+            channels.check(config)
         if len(p['start_pose']) != 6:
             raise ValueError('parameter start_pose needs 6 values: X, Y, Z mm, A, B, C deg')
         cycle_s = p['cycle_ms'] / 1000.0
@@ -302,7 +313,8 @@ class SimCellNode(Node):
         robot = RsiRobot(config, tuple(p['start_pose']), p['correction_mode'], cycle_s,
                          p['timeout_cycles'], limits, ipoc_start=ipoc_start,
                          model=KinematicModel(tool_x_mm=p['tool_x_mm']),
-                         joints_every_n_cycles=p['joints_every_n_cycles'])
+                         joints_every_n_cycles=p['joints_every_n_cycles'],
+                         input_fields=channels.input_fields if channels else ())
         robot.sim_time_s = p['sim_start_time_s']
         return world, robot, config
 
@@ -319,7 +331,18 @@ class SimCellNode(Node):
             self._clock_pub.publish(ClockMsg(clock=seconds_to_stamp(t)))
         if robot.cycles % self._pose_every == 0:
             self._pose_pub.publish(frame_to_stamped(robot.frame, seconds_to_stamp(t)))
-        events = self._world.cycle(t, robot.rotation, robot.position_mm, robot.moved)
+        outputs = None
+        if self._channels is not None:
+            received = robot.received
+            values = tuple(received.get(k) for k in self._output_fields)
+            if values != self._output_values:      # decoded only when the reply changed them
+                self._output_values = values
+                outputs = self._channels.decode_outputs(received)
+        world = self._world
+        inputs = world.inputs
+        events = world.cycle(t, robot.rotation, robot.position_mm, robot.moved, outputs)
+        if world.inputs is not inputs and self._channels is not None:
+            robot.set_inputs(self._channels.encode_inputs(world.inputs))
         if events is not None:
             self._publish_events(events)
 

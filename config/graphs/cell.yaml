@@ -20,6 +20,7 @@ nodes:
       rsi_config: $(config)/rsi/controller/RSI_EthernetConfig_relative.xml
       correction_mode: relative
       robot_ip: ''               # set to the controller's address: -p rsi_bridge.robot_ip:=...
+      welder_io_file: $(config)/cell/welder_io.yaml   # the welder's signals in the RSI fields
     required: true
   - name: qr_localizer
     executable: qr_localizer

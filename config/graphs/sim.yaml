@@ -44,6 +44,7 @@ nodes:
       use_sim_time: false         # a /clock subscription would starve the RSI thread
       stamp_from_ipoc: true       # sim time from the robot's IPOC instead
       pose_publish_every_n: 10    # /rsi/tcp_pose every 40 ms
+      welder_io_file: $(config)/cell/welder_io.yaml   # the welder's signals in the RSI fields
       # sim_cell holds its cycle while a consumer or a slow reply is waited for:
       # a silence of the link in wall time, not a loss
       watchdog_ms: 1000

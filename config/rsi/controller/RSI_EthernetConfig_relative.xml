@@ -16,6 +16,9 @@
          <ELEMENT TAG="Digout.o1" TYPE="BOOL" INDX="1" />
          <ELEMENT TAG="Digout.o2" TYPE="BOOL" INDX="2" />
          <ELEMENT TAG="Digout.o3" TYPE="BOOL" INDX="3" />
+         <ELEMENT TAG="Digin.i1" TYPE="BOOL" INDX="4" />   <!-- welder: arc established -->
+         <ELEMENT TAG="Digin.i2" TYPE="BOOL" INDX="5" />   <!-- welder: process ready -->
+         <ELEMENT TAG="Digin.i3" TYPE="BOOL" INDX="6" />   <!-- welder: wire touch -->
       </ELEMENTS>
    </SEND>
    <RECEIVE>
@@ -28,6 +31,9 @@
          <ELEMENT TAG="RKorr.C" TYPE="DOUBLE" INDX="6" HOLDON="0" />
          <ELEMENT TAG="DiO" TYPE="LONG" INDX="7" HOLDON="1" />
          <ELEMENT TAG="Stop" TYPE="BOOL" INDX="8" HOLDON="1" />
+         <ELEMENT TAG="Weld.WFS" TYPE="DOUBLE" INDX="9" HOLDON="1" />   <!-- wire feed, m/min -->
+         <ELEMENT TAG="Weld.I" TYPE="DOUBLE" INDX="10" HOLDON="1" />    <!-- current, A -->
+         <ELEMENT TAG="Weld.U" TYPE="DOUBLE" INDX="11" HOLDON="1" />    <!-- voltage, V -->
       </ELEMENTS>
    </RECEIVE>
 </ROOT>

@@ -1,0 +1,250 @@
+"""The welder over the RSI channels: the channel map, the arc in the RSI loop, the world's I/O.
+
+Checked: the channel file's validation (each refusal names the signal and the
+field); encoding and decoding both ends (bits of a shared word, active low);
+over real UDP between the bridge's loop and the simulated controller, a move
+that welds switches the arc on in the reply, holds its pose until the
+robot's datagram reports the arc established, runs its path, and switches the
+arc off in the cycle the path ends, all counted in the robot's cycles (the
+same hold for a slow and a fast power source's strike, whatever the PC's
+latency); an arc that never establishes fails the move without motion; one
+lost mid-pass stops the path on a ramp with the arc off; a bridge without the
+channels refuses to weld. The simulated cell's world strikes and stops the
+arc and switches touch sensing from the outputs it is sent, and reports
+arc established and wire touch as the inputs.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+import pytest
+import yaml
+
+from conftest import REPO_ROOT
+from weld_core.frames import kuka_abc_to_matrix
+from weld_rsi_bridge.controller import RsiController
+from weld_rsi_bridge.errors import RsiConfigError
+from weld_rsi_bridge.protocol import load_rsi_config, parse_rsi_config
+from weld_rsi_bridge.udp_server import SWITCH_INTERVAL_S, RsiServer
+from weld_rsi_bridge.welder_channels import (WelderInputs, WelderOutputs, load_welder_channels,
+                                             parse_welder_channels)
+from weld_sim.rsi_robot import RsiRobot, RsiRobotLoop
+
+CHANNELS_FILE = REPO_ROOT / 'config' / 'cell' / 'welder_io.yaml'
+CONFIG_FILE = REPO_ROOT / 'config' / 'rsi' / 'sim' / 'RSI_EthernetConfig_relative.xml'
+START = (350.0, 200.0, 150.0, 0.0, 90.0, 0.0)
+ARC = WelderOutputs(arc_on=True, gas=True, wire_feed_m_min=4.6, current_a=144.0, voltage_v=21.9)
+
+
+@pytest.fixture(scope='module')
+def channels():
+    return load_welder_channels(CHANNELS_FILE)
+
+
+# --- the channel map ------------------------------------------------------------------
+
+
+def test_the_shipped_map_fits_every_shipped_rsi_configuration(channels):
+    for path in sorted((REPO_ROOT / 'config' / 'rsi').glob('*/*.xml')):
+        channels.check(load_rsi_config(path))
+
+
+def _map(**changes):
+    data = yaml.safe_load(CHANNELS_FILE.read_text())
+    for dotted, value in changes.items():
+        section, _, name = dotted.partition('__')
+        if value is None:
+            data[section].pop(name)
+        else:
+            data[section][name] = value
+    return data
+
+
+@pytest.mark.parametrize('changes, message', [
+    ({'outputs__arc_on': None}, 'outputs.arc_on is required'),
+    ({'inputs__arc_established': None}, 'inputs.arc_established is required'),
+    ({'outputs__arc_strike': {'field': 'DiO', 'bit': 5}}, "unknown signals ['arc_strike']"),
+    ({'outputs__gas': {'field': 'DiO', 'bit': 0}}, 'gas and arc_on share DiO bit 0'),
+    ({'outputs__gas': {'field': 'DiO'}}, 'gas and arc_on share DiO'),
+    ({'outputs__gas': {'field': 'DiO', 'bit': 40}}, 'outputs.gas: bit 40 is not 0..31'),
+    ({'inputs__wire_touch': {'field': 'Digin.i3', 'active': 'sideways'}},
+     "inputs.wire_touch: active 'sideways' is not high or low"),
+    ({'inputs__wire_touch': {'channel': 'Digin.i3'}}, 'inputs.wire_touch: give {field:'),
+])
+def test_a_bad_channel_file_is_refused_naming_the_signal(changes, message):
+    with pytest.raises(RsiConfigError) as error:
+        parse_welder_channels(_map(**changes))
+    assert message in str(error.value)
+
+
+def test_a_map_the_rsi_configuration_does_not_carry_is_refused(channels):
+    text = CONFIG_FILE.read_text().replace('<ELEMENT TAG="Digin.i1" TYPE="BOOL" INDX="4" />', '')
+    with pytest.raises(RsiConfigError, match="welder input 'arc_established': SEND has no "
+                                             "'Digin.i1'"):
+        channels.check(parse_rsi_config(text))
+    text = CONFIG_FILE.read_text().replace('TAG="Weld.WFS" TYPE="DOUBLE"', 'TAG="Weld.WFS" '
+                                                                           'TYPE="LONG"')
+    with pytest.raises(RsiConfigError, match="set-point 'wire_feed_m_min': RECEIVE has no "
+                                             "DOUBLE field 'Weld.WFS'"):
+        channels.check(parse_rsi_config(text))
+    with pytest.raises(RsiConfigError, match='welder channel file .*nowhere.yaml'):
+        load_welder_channels('/nowhere.yaml')
+
+
+def test_outputs_and_inputs_round_trip_keeping_the_other_bits_of_a_word():
+    channels = parse_welder_channels(_map(
+        outputs__touch_sense={'field': 'DiO', 'bit': 3, 'active': 'low'},
+        inputs__process_ready={'field': 'Digin.i2', 'active': 'low'}))
+    values = channels.encode_outputs(ARC, {'DiO': 0b1000000})
+    # arc on (bit 0), gas (bit 1), touch sense off but active low (bit 3 set), bit 6 kept
+    assert values['DiO'] == 0b1001011
+    assert values['Weld.WFS'] == 4.6 and values['Weld.I'] == 144.0
+    assert channels.decode_outputs(values) == ARC
+    inputs = WelderInputs(arc_established=True, process_ready=True, wire_touch=False)
+    encoded = channels.encode_inputs(inputs)
+    assert encoded == {'Digin.i1': 1, 'Digin.i2': 0, 'Digin.i3': 0}
+    assert channels.decode_inputs(encoded) == inputs
+    # a field the datagram lacks reads as 0: an active-low input is then on
+    assert channels.decode_inputs({}).process_ready
+
+
+# --- the arc in the RSI loop, over real UDP ---------------------------------------------
+
+
+class PowerSource:
+    """The robot's side of the welder: follows the outputs of each applied reply."""
+
+    def __init__(self, channels, strike_cycles: int = 3, drop_after_cycles: int | None = None):
+        self.channels = channels
+        self.strike_cycles = strike_cycles
+        self.drop_after_cycles = drop_after_cycles
+        self.burning = 0            # cycles the arc has been on (0: off)
+        self.log: list[tuple[int, WelderOutputs, np.ndarray]] = []   # (IPOC, outputs, TCP)
+
+    def on_cycle(self, robot: RsiRobot) -> None:
+        outputs = self.channels.decode_outputs(robot.received)
+        self.log.append((robot.ipoc, outputs, robot.position_mm.copy()))
+        self.burning = self.burning + 1 if outputs.arc_on else 0
+        established = self.strike_cycles <= self.burning and (
+            self.drop_after_cycles is None or self.burning < self.drop_after_cycles)
+        robot.set_inputs(self.channels.encode_inputs(
+            WelderInputs(arc_established=established, process_ready=True)))
+
+
+class WeldingCell:
+    """The bridge's loop and the simulated controller, with a power source on the robot's I/O."""
+
+    def __init__(self, channels, power: PowerSource, welder=True, fast: bool = True,
+                 arc_start_timeout_s: float = 0.2):
+        config = load_rsi_config(CONFIG_FILE)
+        self.controller = RsiController(config, 'relative', 0.004,
+                                        welder=channels if welder else None,
+                                        arc_start_timeout_s=arc_start_timeout_s)
+        self.server = RsiServer(config, self.controller, bind_ip='127.0.0.1', port=0,
+                                robot_ip='127.0.0.1', ros_timeout_s=0.0)
+        self.robot = RsiRobot(config, START, 'relative', input_fields=channels.input_fields)
+        self.power = power
+        self.loop = RsiRobotLoop(self.robot, ('127.0.0.1', self.server.port), fast_mode=fast,
+                                 bind_address=('127.0.0.1', 0), on_cycle=power.on_cycle)
+
+    def __enter__(self) -> WeldingCell:
+        self._switch = sys.getswitchinterval()
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
+        self.server.start()
+        self.loop.start()
+        deadline = time.monotonic() + 5.0
+        while self.controller.snapshot.cycles < 3 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert self.controller.snapshot.cycles >= 3, 'no RSI exchange started'
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.loop.stop()
+        self.server.shutdown(send_stop=False)
+        sys.setswitchinterval(self._switch)
+
+    def weld(self, target_frame, speed_mm_s=20.0, arc=ARC, timeout_s=30.0):
+        handle = self.controller.plan_move(kuka_abc_to_matrix(*target_frame[3:]),
+                                           np.array(target_frame[:3]), speed_mm_s, 500.0)
+        handle.arc = arc
+        self.controller.submit(('move', handle))
+        assert handle.done.wait(timeout_s), 'move did not finish'
+        time.sleep(0.05)            # the cycles after its end
+        return handle
+
+
+def _cycles(log, first_ipoc, last_ipoc):
+    return [entry for entry in log if first_ipoc <= entry[0] <= last_ipoc]
+
+
+@pytest.mark.parametrize('strike_cycles', [1, 5])
+@pytest.mark.parametrize('fast', [True, False], ids=['fast', 'realtime'])
+def test_a_weld_strikes_holds_until_established_and_ends_the_arc_with_the_path(
+        channels, strike_cycles, fast):
+    target = (350.0, 230.0, 150.0, 0.0, 90.0, 0.0)         # 30 mm at 20 mm/s
+    power = PowerSource(channels, strike_cycles=strike_cycles)
+    with WeldingCell(channels, power, fast=fast) as cell:
+        handle = cell.weld(target)
+        assert handle.success, handle.message
+        log = power.log
+    on = [i for i, (_, outputs, _) in enumerate(log) if outputs.arc_on]
+    assert on, 'the arc was never switched on'
+    first_on, last_on = on[0], on[-1]
+    assert on == list(range(first_on, last_on + 1))          # one unbroken arc
+    assert log[first_on][1] == ARC                            # the set-points came with it
+    moved = [i for i in range(1, len(log)) if not np.array_equal(log[i][2], log[i - 1][2])]
+    # (each entry: the state a datagram reports, after the previous reply was applied;
+    # inputs set there go out with the next datagram)
+    # the pose held while the arc was struck: the reply to the datagram that reports
+    # the arc established carries the path's first step
+    assert moved[0] == first_on + strike_cycles + 1
+    assert handle.started_ipoc == log[moved[0]][0] - 4
+    # the reply after the path's last step switches the arc off: no stationary arc
+    assert moved[-1] == last_on
+    assert handle.finished_ipoc == log[last_on][0]
+    assert np.allclose(log[-1][2], target[:3], atol=0.01)
+    assert not log[-1][1].arc_on and log[-1][1].wire_feed_m_min == 4.6
+
+
+def test_an_arc_that_never_establishes_fails_the_move_without_motion(channels):
+    power = PowerSource(channels, strike_cycles=10**6)
+    with WeldingCell(channels, power, arc_start_timeout_s=0.2) as cell:
+        handle = cell.weld((350.0, 230.0, 150.0, 0.0, 90.0, 0.0))
+        log = power.log
+    assert not handle.success
+    assert handle.message == 'arc not established within 0.2 s of arc on: no motion'
+    assert handle.started_ipoc is None
+    assert all(np.allclose(p, START[:3]) for _, _, p in log)
+    on = [outputs.arc_on for _, outputs, _ in log]
+    assert sum(on) == 50                                       # 0.2 s of 4 ms cycles, then off
+    assert not on[-1]
+
+
+def test_an_arc_lost_mid_pass_stops_the_path_on_a_ramp_with_the_arc_off(channels):
+    power = PowerSource(channels, strike_cycles=2, drop_after_cycles=200)
+    with WeldingCell(channels, power) as cell:
+        handle = cell.weld((350.0, 300.0, 150.0, 0.0, 90.0, 0.0))   # 100 mm: lost on the way
+        log = power.log
+    assert not handle.success
+    assert handle.message.startswith('arc lost after ')
+    assert handle.message.endswith(' mm of the pass: motion stopped, arc off')
+    done_mm = float(handle.message.split('after ')[1].split(' mm')[0])
+    # out 200 cycles after arc on, lost 5 cycles (arc_loss_s) later: ~200 cycles of path
+    # at 20 mm/s less the 0.4 mm the ramp up cost
+    assert 15.0 < done_mm < 16.5
+    assert not log[-1][1].arc_on
+    end = log[-1][2]
+    # stopped on a ramp (0.4 mm at 500 mm/s^2), far from the target
+    assert done_mm + 0.2 < end[1] - START[1] < done_mm + 0.6
+
+
+def test_a_bridge_without_the_welder_channels_refuses_to_weld(channels):
+    power = PowerSource(channels)
+    with WeldingCell(channels, power, welder=False) as cell:
+        handle = cell.weld((350.0, 230.0, 150.0, 0.0, 90.0, 0.0))
+    assert not handle.success
+    assert 'no welder channels' in handle.message
+    assert not any(outputs.arc_on for _, outputs, _ in power.log)
