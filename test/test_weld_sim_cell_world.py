@@ -619,8 +619,9 @@ def test_the_outputs_strike_and_stop_the_arc_and_the_inputs_report_it(scene, tru
     # unchanged outputs (None) leave it burning; the falling edge stops it
     world.cycle(drive.next_time_s, near.rotation, near.position_mm, False, None)
     assert world.status().arc is not None
-    world.cycle(drive.next_time_s, near.rotation, near.position_mm, False, off)
+    events = world.cycle(drive.next_time_s, near.rotation, near.position_mm, False, off)
     assert world.status().arc is None and not world.inputs.arc_established
+    assert events.deposits_changed                 # the bead is published from the cycle
     assert deposited_volume_mm3(world, joint) > 0.0
     # the touch-sense output switches the wire-touch input, live at the plate
     top = joint.groove.thickness_mm

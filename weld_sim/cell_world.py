@@ -344,8 +344,8 @@ class CellWorld:
             self._arc = arc                 # the set-points followed while it burns
             self._state_due = True
         elif not outputs.arc_on and previous.arc_on:
-            if self._io_arc:
-                self._stop_arc(None)
+            if self._io_arc and self._stop_arc(None):
+                self._deposits_changed = True       # no service call to publish the bead
             self._io_arc = False
         if outputs.touch_sense != previous.touch_sense:
             self._touch_sensing = outputs.touch_sense
