@@ -16,7 +16,6 @@ arc established and wire touch as the inputs.
 
 from __future__ import annotations
 
-import sys
 import time
 
 import numpy as np
@@ -24,18 +23,18 @@ import pytest
 import yaml
 
 from conftest import REPO_ROOT
+from test_weld_rsi_bridge_loop import START, Cell
 from weld_core.frames import kuka_abc_to_matrix
 from weld_rsi_bridge.controller import RsiController
 from weld_rsi_bridge.errors import RsiConfigError
 from weld_rsi_bridge.protocol import load_rsi_config, parse_rsi_config
-from weld_rsi_bridge.udp_server import SWITCH_INTERVAL_S, RsiServer
+from weld_rsi_bridge.udp_server import RsiServer
 from weld_rsi_bridge.welder_channels import (WelderInputs, WelderOutputs, load_welder_channels,
                                              parse_welder_channels)
 from weld_sim.rsi_robot import RsiRobot, RsiRobotLoop
 
 CHANNELS_FILE = REPO_ROOT / 'config' / 'cell' / 'welder_io.yaml'
 CONFIG_FILE = REPO_ROOT / 'config' / 'rsi' / 'sim' / 'RSI_EthernetConfig_relative.xml'
-START = (350.0, 200.0, 150.0, 0.0, 90.0, 0.0)
 ARC = WelderOutputs(arc_on=True, gas=True, wire_feed_m_min=4.6, current_a=144.0, voltage_v=21.9)
 
 
@@ -134,7 +133,7 @@ class PowerSource:
             WelderInputs(arc_established=established, process_ready=True)))
 
 
-class WeldingCell:
+class WeldingCell(Cell):
     """The bridge's loop and the simulated controller, with a power source on the robot's I/O."""
 
     def __init__(self, channels, power: PowerSource, welder=True, fast: bool = True,
@@ -149,22 +148,6 @@ class WeldingCell:
         self.power = power
         self.loop = RsiRobotLoop(self.robot, ('127.0.0.1', self.server.port), fast_mode=fast,
                                  bind_address=('127.0.0.1', 0), on_cycle=power.on_cycle)
-
-    def __enter__(self) -> WeldingCell:
-        self._switch = sys.getswitchinterval()
-        sys.setswitchinterval(SWITCH_INTERVAL_S)
-        self.server.start()
-        self.loop.start()
-        deadline = time.monotonic() + 5.0
-        while self.controller.snapshot.cycles < 3 and time.monotonic() < deadline:
-            time.sleep(0.01)
-        assert self.controller.snapshot.cycles >= 3, 'no RSI exchange started'
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.loop.stop()
-        self.server.shutdown(send_stop=False)
-        sys.setswitchinterval(self._switch)
 
     def weld(self, target_frame, speed_mm_s=20.0, arc=ARC, timeout_s=30.0):
         handle = self.controller.plan_move(kuka_abc_to_matrix(*target_frame[3:]),
