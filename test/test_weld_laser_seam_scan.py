@@ -9,7 +9,7 @@ from weld_laser.laser_profiler_node import laser_lead_mm
 from weld_laser.profile_features import ProfileFeatures, extract_profile_features
 from weld_laser.seam_scan import (PoseBuffer, PoseInterpolationError, SeamScanError,
                                   aggregate_feature, cross_section_profile, evaluate_scan,
-                                  iqr_keep, tag_profile)
+                                  iqr_keep, profiles_in_legs, tag_profile)
 from weld_sim.calibration import CellCalibration
 from weld_sim.profiler_model import ProfilerModel
 from weld_sim.scene import load_scene
@@ -49,6 +49,20 @@ def test_iqr_rejects_outliers_per_direction():
     # pooled, the offset between directions would widen the IQR; per direction it does not
     assert iqr_keep(np.array([1, 1, 1, 1, 50.0])).tolist() == [True] * 4 + [False]
     assert aggregate_feature(np.array([np.nan]), np.ones(1)).samples == 0
+
+
+def test_profiles_belong_to_the_leg_whose_cycles_they_fall_in():
+    features = ProfileFeatures(valid=False)
+    tags = [tag_profile(t, features, Pose(), HAND_LASER, 280.0, direction)
+            for t, direction in ((0.9, 1), (1.0, 1), (2.0, 1), (2.5, 1), (2.6, -1), (3.0, -1),
+                                 (4.0, -1), (4.1, -1))]
+    # legs: the first moved from 1.0 to 2.0 s, the second (backward) from 3.0 to 4.0 s;
+    # the rests before, between and after (however long) belong to none, and a profile
+    # tagged live with the wrong direction takes its leg's
+    kept = profiles_in_legs(list(reversed(tags)), [(1.0, 2.0, 1), (3.0, 4.0, -1)])
+    assert [(t.stamp_s, t.direction) for t in kept] == [(1.0, 1), (2.0, 1), (3.0, -1),
+                                                          (4.0, -1)]
+    assert profiles_in_legs(tags, []) == []
 
 
 def _scan(joint, frame, ys, direction, rng):

@@ -40,6 +40,43 @@ def run(search, surface, start_touching=False):
     return moves
 
 
+def run_guarded(search, surface):
+    """Drive a guarded search: a probe stops exactly at the surface (the robot's touch stop)."""
+    search.start(False)
+    moves = []
+    while (move := search.next_move()) is not None:
+        moves.append(move)
+        if move.kind is MoveKind.PROBE:
+            top = search._probe_top_mm
+            contact = surface(move.x_mm)
+            touched = move.z_mm <= contact <= top
+            search.report(touched, move.x_mm, contact if touched else move.z_mm)
+        else:
+            search.report(False)
+        assert len(moves) < 500
+    return moves
+
+
+def test_a_guarded_search_touches_at_the_surface_with_one_move_per_probe():
+    search = TouchSearch(TouchSensingParameters(), guarded=True)
+    moves = run_guarded(search, surface_z)
+    assert search.status == 'found', search.message
+    # each touch is the surface itself, not a step below it
+    assert all(z == pytest.approx(surface_z(x)) for x, z in search.touches_mm)
+    probes = [m for m in moves if m.kind is MoveKind.PROBE]
+    assert len(probes) == len(search.touches_mm)
+    assert probes[0].z_mm == -TouchSensingParameters().max_descent_mm
+
+
+def test_a_guarded_search_fails_clearly_on_nothing_below_and_on_a_touch_at_its_start():
+    search = TouchSearch(TouchSensingParameters(max_descent_mm=10.0), guarded=True)
+    run_guarded(search, lambda x: -100.0)
+    assert search.status == 'failed' and 'maximum descent of 10 mm' in search.message
+    search = TouchSearch(TouchSensingParameters(), guarded=True)
+    run_guarded(search, lambda x: 0.0)
+    assert search.status == 'failed' and 'touched where the probe began' in search.message
+
+
 def test_finds_the_groove_and_never_drags_the_wire():
     search = TouchSearch(TouchSensingParameters())
     moves = run(search, surface_z)

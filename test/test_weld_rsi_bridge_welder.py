@@ -114,23 +114,34 @@ def test_outputs_and_inputs_round_trip_keeping_the_other_bits_of_a_word():
 
 
 class PowerSource:
-    """The robot's side of the welder: follows the outputs of each applied reply."""
+    """The robot's side of the welder, sampled as each datagram goes out (as sim_cell does).
 
-    def __init__(self, channels, strike_cycles: int = 3, drop_after_cycles: int | None = None):
+    It follows the outputs of the reply applied last; the arc is established
+    ``strike_cycles`` after arc on (1: in the cycle it is switched on) and goes
+    out ``drop_after_cycles`` after it; the wire touches with the touch-sensing
+    voltage on and the TCP at or below ``plate_z_mm``.
+    """
+
+    def __init__(self, channels, strike_cycles: int = 3, drop_after_cycles: int | None = None,
+                 plate_z_mm: float = -1e9):
         self.channels = channels
         self.strike_cycles = strike_cycles
         self.drop_after_cycles = drop_after_cycles
+        self.plate_z_mm = plate_z_mm
         self.burning = 0            # cycles the arc has been on (0: off)
-        self.log: list[tuple[int, WelderOutputs, np.ndarray]] = []   # (IPOC, outputs, TCP)
+        # (IPOC, outputs, TCP, inputs) of every datagram
+        self.log: list[tuple[int, WelderOutputs, np.ndarray, WelderInputs]] = []
 
-    def on_cycle(self, robot: RsiRobot) -> None:
+    def on_sample(self, robot: RsiRobot) -> None:
         outputs = self.channels.decode_outputs(robot.received)
-        self.log.append((robot.ipoc, outputs, robot.position_mm.copy()))
         self.burning = self.burning + 1 if outputs.arc_on else 0
         established = self.strike_cycles <= self.burning and (
             self.drop_after_cycles is None or self.burning < self.drop_after_cycles)
-        robot.set_inputs(self.channels.encode_inputs(
-            WelderInputs(arc_established=established, process_ready=True)))
+        touching = outputs.touch_sense and robot.position_mm[2] <= self.plate_z_mm
+        inputs = WelderInputs(arc_established=established, process_ready=True,
+                              wire_touch=touching)
+        self.log.append((robot.ipoc, outputs, robot.position_mm.copy(), inputs))
+        robot.set_inputs(self.channels.encode_inputs(inputs))
 
 
 class WeldingCell(Cell):
@@ -147,12 +158,13 @@ class WeldingCell(Cell):
         self.robot = RsiRobot(config, START, 'relative', input_fields=channels.input_fields)
         self.power = power
         self.loop = RsiRobotLoop(self.robot, ('127.0.0.1', self.server.port), fast_mode=fast,
-                                 bind_address=('127.0.0.1', 0), on_cycle=power.on_cycle)
+                                 bind_address=('127.0.0.1', 0), on_sample=power.on_sample)
 
-    def weld(self, target_frame, speed_mm_s=20.0, arc=ARC, timeout_s=30.0):
+    def weld(self, target_frame, speed_mm_s=20.0, arc=ARC, timeout_s=30.0, touch=False):
         handle = self.controller.plan_move(kuka_abc_to_matrix(*target_frame[3:]),
                                            np.array(target_frame[:3]), speed_mm_s, 500.0)
-        handle.arc = arc
+        handle.arc = None if touch else arc
+        handle.stop_on_touch = touch
         self.controller.submit(('move', handle))
         assert handle.done.wait(timeout_s), 'move did not finish'
         time.sleep(0.05)            # the cycles after its end
@@ -173,17 +185,17 @@ def test_a_weld_strikes_holds_until_established_and_ends_the_arc_with_the_path(
         handle = cell.weld(target)
         assert handle.success, handle.message
         log = power.log
-    on = [i for i, (_, outputs, _) in enumerate(log) if outputs.arc_on]
+    on = [i for i, (_, outputs, _, _) in enumerate(log) if outputs.arc_on]
     assert on, 'the arc was never switched on'
     first_on, last_on = on[0], on[-1]
     assert on == list(range(first_on, last_on + 1))          # one unbroken arc
     assert log[first_on][1] == ARC                            # the set-points came with it
     moved = [i for i in range(1, len(log)) if not np.array_equal(log[i][2], log[i - 1][2])]
-    # (each entry: the state a datagram reports, after the previous reply was applied;
-    # inputs set there go out with the next datagram)
+    # (each entry: a datagram as it goes out, the outputs of the reply applied last,
+    # the TCP and the inputs it carries)
     # the pose held while the arc was struck: the reply to the datagram that reports
     # the arc established carries the path's first step
-    assert moved[0] == first_on + strike_cycles + 1
+    assert moved[0] == first_on + strike_cycles
     assert handle.started_ipoc == log[moved[0]][0] - 4
     # the reply after the path's last step switches the arc off: no stationary arc
     assert moved[-1] == last_on
@@ -200,8 +212,8 @@ def test_an_arc_that_never_establishes_fails_the_move_without_motion(channels):
     assert not handle.success
     assert handle.message == 'arc not established within 0.2 s of arc on: no motion'
     assert handle.started_ipoc is None
-    assert all(np.allclose(p, START[:3]) for _, _, p in log)
-    on = [outputs.arc_on for _, outputs, _ in log]
+    assert all(np.allclose(p, START[:3]) for _, _, p, _ in log)
+    on = [outputs.arc_on for _, outputs, _, _ in log]
     assert sum(on) == 50                                       # 0.2 s of 4 ms cycles, then off
     assert not on[-1]
 
@@ -230,4 +242,65 @@ def test_a_bridge_without_the_welder_channels_refuses_to_weld(channels):
         handle = cell.weld((350.0, 230.0, 150.0, 0.0, 90.0, 0.0))
     assert not handle.success
     assert 'no welder channels' in handle.message
-    assert not any(outputs.arc_on for _, outputs, _ in power.log)
+    assert not any(outputs.arc_on for _, outputs, _, _ in power.log)
+
+
+def test_outside_a_weld_the_outputs_are_set_by_command_and_a_weld_owns_them(channels):
+    power = PowerSource(channels)
+    with WeldingCell(channels, power) as cell:
+        cell.controller.submit(('welder', WelderOutputs(gas=True, wire_feed_m_min=2.0)))
+        time.sleep(0.1)
+        assert power.log[-1][1] == WelderOutputs(gas=True, wire_feed_m_min=2.0)
+        handle = cell.weld((350.0, 210.0, 150.0, 0.0, 90.0, 0.0))
+        assert handle.success, handle.message
+        during = [outputs for _, outputs, _, _ in power.log if outputs.arc_on]
+        assert during and all(outputs == ARC for outputs in during)
+    # after the weld: arc and gas off, the set-points left as they were
+    assert power.log[-1][1] == WelderOutputs(wire_feed_m_min=4.6, current_a=144.0, voltage_v=21.9)
+
+
+# --- touch sensing as a guarded move ---------------------------------------------------
+
+PLATE_Z_MM = 123.4567
+
+
+@pytest.mark.parametrize('speed_mm_s', [5.0, 10.0, 20.0])
+def test_a_guarded_move_stops_in_the_cycle_the_wire_touches(channels, speed_mm_s):
+    power = PowerSource(channels, plate_z_mm=PLATE_Z_MM)
+    with WeldingCell(channels, power) as cell:
+        handle = cell.weld((350.0, 200.0, 100.0, 0.0, 90.0, 0.0), speed_mm_s=speed_mm_s,
+                           touch=True)
+        log = power.log
+    assert handle.success and handle.touched, handle.message
+    contact_z = handle.final_frame[2]
+    # the first datagram at or below the plate stopped it: past the surface by less
+    # than one cycle's travel, and the robot stays there
+    assert PLATE_Z_MM - speed_mm_s * 0.004 < contact_z <= PLATE_Z_MM
+    touching = [i for i, entry in enumerate(log) if entry[3].wire_touch]
+    first = touching[0]
+    assert log[first][2][2] == pytest.approx(contact_z, abs=1e-9)
+    assert all(np.allclose(entry[2], log[first][2]) for entry in log[first:])
+    # the sensing voltage was on for the move only (the reply to the touching datagram,
+    # planned before it was read, still has it on)
+    sensing = [i for i, entry in enumerate(log) if entry[1].touch_sense]
+    assert sensing == list(range(sensing[0], first + 2))
+    assert not log[-1][1].touch_sense
+
+
+def test_a_guarded_move_that_meets_nothing_ends_at_its_target_untouched(channels):
+    power = PowerSource(channels, plate_z_mm=50.0)
+    with WeldingCell(channels, power) as cell:
+        handle = cell.weld((350.0, 200.0, 140.0, 0.0, 90.0, 0.0), touch=True)
+        log = power.log
+    assert handle.success and not handle.touched
+    assert np.allclose(log[-1][2], (350.0, 200.0, 140.0), atol=0.01)
+    assert not log[-1][1].touch_sense
+
+
+def test_a_guarded_move_already_touching_does_not_move(channels):
+    power = PowerSource(channels, plate_z_mm=200.0)      # the start is below the "plate"
+    with WeldingCell(channels, power) as cell:
+        handle = cell.weld((350.0, 200.0, 100.0, 0.0, 90.0, 0.0), touch=True)
+        log = power.log
+    assert handle.success and handle.touched
+    assert all(np.allclose(entry[2], START[:3]) for entry in log)

@@ -137,7 +137,6 @@ class Sequencer(Node):
         self._abort = threading.Event()
         self._abort_reason = ''
         self._active_goal = None
-        self._arc_on = False
         self._robot_connected = None
         self._status = JobStatus(state=JobState.IDLE.value)
         self._errors: list[str] = []
@@ -548,16 +547,12 @@ class Sequencer(Node):
         self._move_to(start, settings)
         # the bridge strikes the arc in the pass's first RSI cycle, starts the path
         # once the welder reports it established and stops it in the last cycle
-        self._arc_on = True
-        try:
-            result = self._move_to(end, settings, speed_mm_s=weld_pass.travel_speed / MM,
-                                   weave_width_mm=weld_pass.weave_width / MM,
-                                   weave_frequency_hz=weld_pass.weave_frequency or
-                                   settings.weave_frequency_hz,
-                                   weave_axis=seam_frame.rotation[:, 0], state=JobState.WELDING,
-                                   arc=weld_pass)
-        finally:
-            self._arc_on = False
+        result = self._move_to(end, settings, speed_mm_s=weld_pass.travel_speed / MM,
+                               weave_width_mm=weld_pass.weave_width / MM,
+                               weave_frequency_hz=weld_pass.weave_frequency or
+                               settings.weave_frequency_hz,
+                               weave_axis=seam_frame.rotation[:, 0], state=JobState.WELDING,
+                               arc=weld_pass)
         arc_time_s = stamp_to_seconds(result.finished) - stamp_to_seconds(result.started)
         self._set_status(JobState.RETRACTING)
         retract = along_wire(end, -settings.retract_mm)
@@ -568,13 +563,12 @@ class Sequencer(Node):
     # --- safe state ------------------------------------------------------------------
 
     def _arc_off(self) -> None:
+        # a move that welds takes its arc off itself; this is for a welder left on otherwise
         if not self._set_arc.service_is_ready():
-            self._arc_on = False
             return
         future = self._set_arc.call_async(SetArc.Request(arc_on=False))
         if self._wait_future(future, 5.0) is None:
             self.get_logger().error('welder did not confirm arc off within 5 s')
-        self._arc_on = False
 
     def _make_safe(self, retract: bool = True) -> None:
         """Arc off, motion halted on a ramp, torch retracted when the link allows."""

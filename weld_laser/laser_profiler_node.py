@@ -234,8 +234,9 @@ class LaserProfilerNode(Node):
             latest = self._poses.latest_stamp_s
             ready, keep = [], []
             for item in self._pending:
-                # a profile newer than the newest pose waits for the next pose
-                (keep if latest < item[0] < latest + 0.5 else ready).append(item)
+                # a profile newer than the newest pose waits for a later pose, however
+                # late the poses are (measured against a pose, never extrapolated)
+                (keep if latest < item[0] else ready).append(item)
             if len(keep) > 2000:     # no pose for seconds: the pose stream is gone
                 self._unposed += len(keep) - 2000 if self._recording is not None else 0
                 keep = keep[-2000:]

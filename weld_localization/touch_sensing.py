@@ -5,7 +5,12 @@ above the marker origin): ``x_mm`` across the seam along X of {W} and ``z_mm``
 along Z of {W} (the plate normal), both 0 at the start. The torch orientation
 never changes. The loop:
 
-1. step the wire down by ``step_down_mm`` until the touch input closes;
+1. step the wire down by ``step_down_mm`` until the touch input closes (as the
+   paper writes it: the touch is read after each step, so the wire may be
+   pushed up to a step into the plate and the touch height is quantised to a
+   step), or, guarded (``TouchSearch(guarded=True)``), move down by up to
+   ``max_descent_mm`` in one move that the robot's RSI loop stops in the cycle
+   the touch input rises, the touch height then being the TCP of that cycle;
 2. record the touched Z, retract by ``retract_mm`` (never drag the wire), move
    ``lateral_step_mm`` further in -X of {W} and probe again;
 3. stop when two consecutive touches differ by more than the threshold
@@ -35,6 +40,9 @@ from typing import Any
 
 from weld_core.config import dataclass_from_dict
 from weld_core.errors import ConfigError
+
+# a guarded probe that touched within this of where it began never left the work
+_STILL_MM = 0.01
 
 
 @dataclass(frozen=True)
@@ -134,14 +142,18 @@ class TouchSearch:
     """
 
     def __init__(self, parameters: TouchSensingParameters = TouchSensingParameters(),
-                 plate_b_deg: float = 0.0) -> None:
+                 plate_b_deg: float = 0.0, guarded: bool = False) -> None:
         """Create a search.
 
         Args:
             parameters: Step sizes, thresholds and limits.
             plate_b_deg: KUKA B of the joint frame {W} in base, deg (selects the threshold).
+            guarded: Each probe is one guarded move down by ``max_descent_mm``
+                (stopped at the touch by the robot), not steps of ``step_down_mm``.
         """
         self.parameters = parameters
+        self.guarded = bool(guarded)
+        self._probe_mm = parameters.max_descent_mm if guarded else parameters.step_down_mm
         self.threshold_mm = parameters.threshold_for(plate_b_deg)
         self.status = 'idle'
         self.message = ''
@@ -181,7 +193,7 @@ class TouchSearch:
                        'input is stuck closed)')
             return
         self.status = 'running'
-        self._pending = TouchMove(MoveKind.PROBE, 0.0, -self.parameters.step_down_mm)
+        self._pending = TouchMove(MoveKind.PROBE, 0.0, -self._probe_mm)
 
     def next_move(self) -> TouchMove | None:
         """The next move to make, or None once the search has ended."""
@@ -226,16 +238,20 @@ class TouchSearch:
             else:
                 self._probe_top_mm = self._z_mm
                 self._pending = TouchMove(MoveKind.PROBE, self._x_mm,
-                                          self._z_mm - p.step_down_mm)
+                                          self._z_mm - self._probe_mm)
             return
         # a probe step
+        descent = self._probe_top_mm - self._z_mm
         if not touching:
-            descent = self._probe_top_mm - self._z_mm
-            if descent + p.step_down_mm > p.max_descent_mm + 1e-9:
+            if self.guarded or descent + p.step_down_mm > p.max_descent_mm + 1e-9:
                 self._fail(f'no touch within the maximum descent of {p.max_descent_mm:g} mm '
                            f'at x = {self._x_mm:.1f} mm of the joint frame')
                 return
             self._pending = TouchMove(MoveKind.PROBE, self._x_mm, self._z_mm - p.step_down_mm)
+            return
+        if self.guarded and descent < _STILL_MM:
+            self._fail('the wire touched where the probe began (it rests on the work, or the '
+                       'touch input is stuck closed)')
             return
         self.touches_mm.append((self._x_mm, self._z_mm))
         if len(self.touches_mm) > 1:

@@ -6,12 +6,17 @@ to {W} (parameters ``torch_a_deg``/``torch_b_deg``/``torch_c_deg``, the same as
 :class:`weld_localization.torch_pose.TorchPoseParameters`), so every step moves
 along X and Z of {W} with the torch orientation unchanged.
 
-The robot moves only through the RSI bridge's action ``/rsi/move_linear``; the
-touch input is ``/welder/state`` (``touching``), read after each move from a
-state message that arrived after the move ended. The welder's touch sensing
-(its sensing voltage on the wire) is switched on for the search and off after
-it through ``touch_sensing_service`` (std_srvs/SetBool). The search waits on the
-bridge and the welder in blocking code, on a thread of its own
+The robot moves only through the RSI bridge's action ``/rsi/move_linear``.
+``search_mode: guarded`` (the default): each probe is one guarded move
+(``stop_on_touch``) that the bridge's RSI loop stops in the cycle the wire
+touches, with the welder's touch-sensing voltage switched on for it over the
+robot's I/O; the touch is the TCP of that cycle. ``search_mode: steps`` (the
+paper's Algorithm 1 as written): the probe steps down by ``step_down_mm`` and
+the touch input is ``/welder/state`` (``touching``), read after each move from
+a state message that arrived after the move ended, with the welder's touch
+sensing switched on for the search and off after it through
+``touch_sensing_service`` (std_srvs/SetBool). The search waits on the bridge
+and the welder in blocking code, on a thread of its own
 (``weld_core.async_wait.run_in_thread``), so the node's single-threaded
 executor takes the answers meanwhile.
 """
@@ -23,7 +28,7 @@ import time
 from dataclasses import fields
 
 import numpy as np
-from geometry_msgs.msg import Point, PoseStamped
+from geometry_msgs.msg import Point
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
@@ -42,7 +47,7 @@ from weld_core.parameters import Param, declare
 from weld_core.qos import STATE_QOS
 from weld_core.units import MM_PER_M
 from weld_localization.errors import TouchSensingError
-from weld_localization.touch_sensing import TouchSearch, TouchSensingParameters
+from weld_localization.touch_sensing import MoveKind, TouchSearch, TouchSensingParameters
 
 _DESCRIPTIONS = {
     'step_down_mm': 'Descent per probe step along -Z of the joint frame, mm',
@@ -74,6 +79,9 @@ class TouchSensingNode(Node):
                        -180.0, 180.0)
                  for axis, default in (('a', 90.0), ('b', 80.0), ('c', 0.0))]
         declare(self, search + torch + [
+            Param('search_mode', 'guarded', "'guarded': each probe stops in the RSI cycle the "
+                  "wire touches; 'steps': step down and read the touch input after each step",
+                  choices=('guarded', 'steps')),
             Param('speed_mm_s', 10.0, 'Cruise speed of the probing moves, mm/s', 0.1, 250.0),
             Param('acceleration_mm_s2', 200.0, 'Acceleration of the probing moves, mm/s^2',
                   1.0, 5000.0),
@@ -182,11 +190,12 @@ class TouchSensingNode(Node):
         if not response.success:
             raise TouchSensingError(f'{name}: {response.message}')
 
-    def _move_to(self, target: Pose) -> tuple[Pose, int]:
-        """One linear move through the bridge.
+    def _move_to(self, target: Pose, guarded: bool = False) -> tuple[Pose, int, bool]:
+        """One linear move through the bridge (``guarded``: it stops where the wire touches).
 
         Returns:
-            The final TCP pose (base, mm) and the bridge's stamp of it (ns; 0 if unstamped).
+            The final TCP pose (base, mm), the bridge's stamp of it (ns; 0 if
+            unstamped), and whether a guarded move stopped on the touch.
         """
         if not self._move.wait_for_server(timeout_sec=5.0):
             raise TouchSensingError('the RSI bridge action /rsi/move_linear is not available')
@@ -194,7 +203,7 @@ class TouchSensingNode(Node):
                                                       self.get_clock().now().to_msg()),
                                speed=self.get_parameter('speed_mm_s').value / MM_PER_M,
                                acceleration=self.get_parameter('acceleration_mm_s2').value
-                               / MM_PER_M)
+                               / MM_PER_M, stop_on_touch=guarded)
         timeout = self.get_parameter('move_timeout_s').value
         handle = self._wait(self._move.send_goal_async(goal), 5.0, 'sending the move goal')
         if not handle.accepted:
@@ -207,9 +216,9 @@ class TouchSensingNode(Node):
         stamp = result.final_pose.header.stamp
         end_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
         try:
-            return msg_to_pose(result.final_pose.pose), end_ns
+            return msg_to_pose(result.final_pose.pose), end_ns, bool(result.touched)
         except ConversionError:
-            return target, end_ns
+            return target, end_ns, bool(result.touched)
 
     async def _execute(self, goal_handle) -> TouchSense.Result:
         return await run_in_thread(self, self._run_goal, goal_handle)
@@ -238,6 +247,10 @@ class TouchSensingNode(Node):
         return result
 
     def _run(self, goal_handle, result: TouchSense.Result) -> None:
+        if self.get_parameter('search_mode').value == 'guarded':
+            # each probe senses for itself; one that touches where it began fails the search
+            self._search(goal_handle, result, False, guarded=True)
+            return
         with self._state_lock:
             count = self._state_count
         switched_ns = self.get_clock().now().nanoseconds
@@ -252,14 +265,15 @@ class TouchSensingNode(Node):
                 # the search's own outcome stands; the welder keeps sensing, harmlessly
                 self.get_logger().warning(f'touch sensing left on: {exc}')
 
-    def _search(self, goal_handle, result: TouchSense.Result, touching_at_start: bool) -> None:
+    def _search(self, goal_handle, result: TouchSense.Result, touching_at_start: bool,
+                guarded: bool = False) -> None:
         start = msg_to_pose(goal_handle.request.start_pose)
         torch = kuka_abc_to_matrix(self.get_parameter('torch_a_deg').value,
                                    self.get_parameter('torch_b_deg').value,
                                    self.get_parameter('torch_c_deg').value)
         joint_rotation = start.rotation @ torch.T      # bRw = bRg . (wRg)^T
         plate_b_deg = matrix_to_kuka_abc(joint_rotation)[1]
-        search = TouchSearch(self._search_parameters(), plate_b_deg)
+        search = TouchSearch(self._search_parameters(), plate_b_deg, guarded=guarded)
         search.start(touching_at_start)
         feedback = TouchSense.Feedback()
         while (move := search.next_move()) is not None:
@@ -268,14 +282,19 @@ class TouchSensingNode(Node):
             target = Pose(start.position_mm + joint_rotation @ np.array([move.x_mm, 0.0,
                                                                          move.z_mm]),
                           start.quaternion_xyzw)
-            reached, end_ns = self._move_to(target)
-            settle_ns = int(self.get_parameter('touch_settle_s').value * 1e9)
-            with self._state_lock:
-                count = self._state_count
-            # from the move's end as the bridge stamped it: on sim time the node clock
-            # lags the controller by up to one /clock step (100 ms in the sim graph)
-            not_before_ns = max(end_ns, self.get_clock().now().nanoseconds) + settle_ns
-            touching = self._touch_after(count, not_before_ns)
+            probe = move.kind is MoveKind.PROBE
+            reached, end_ns, touched = self._move_to(target, guarded=guarded and probe)
+            if guarded:
+                # between probes the touch-sensing voltage is off: nothing to read
+                touching = touched
+            else:
+                settle_ns = int(self.get_parameter('touch_settle_s').value * 1e9)
+                with self._state_lock:
+                    count = self._state_count
+                # from the move's end as the bridge stamped it: on sim time the node clock
+                # lags the controller by up to one /clock step (100 ms in the sim graph)
+                not_before_ns = max(end_ns, self.get_clock().now().nanoseconds) + settle_ns
+                touching = self._touch_after(count, not_before_ns)
             offset = joint_rotation.T @ (reached.position_mm - start.position_mm)
             search.report(touching, float(offset[0]), float(offset[2]))
             feedback.touches = len(search.touches_mm)

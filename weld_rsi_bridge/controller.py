@@ -21,6 +21,11 @@ Each cycle:
    one lost for ``arc_loss_s`` during the path stops it on a ramp. The cycle the
    path ends switches the arc off. Strike, weld and stop are thus counted in
    cycles of the robot's clock, never in the PC's latency.
+3b. Touch (a guarded move, :attr:`MoveHandle.stop_on_touch`): the first cycle
+   switches the welder's touch-sensing voltage on; from the next datagram on,
+   the path stops in the cycle whose datagram reports the wire touching, and
+   the contact is the TCP that datagram measured (the paper's sensor-adaptive
+   input closed over the touch input, inside the loop).
 4. Safety: the step from the last commanded pose is checked
    (:func:`~weld_rsi_bridge.safety.step_violation`); a violation holds and faults.
 5. Reply: ``#ABSOLUTE``: the correction from the RSI start pose (``RSol``);
@@ -43,6 +48,7 @@ from the parsed datagram, re-synchronising first.
 from __future__ import annotations
 
 import collections
+import dataclasses
 import math
 import threading
 import time
@@ -85,6 +91,8 @@ class MoveHandle:
         started_ipoc: IPOC of the cycle the path started (after the strike), None before.
         finished_ipoc: IPOC of the cycle the move ended (success or not), None before.
         started_wall_s, finished_wall_s: Wall clock (time.time) at those cycles, s.
+        stop_on_touch: A guarded move: it ends in the cycle the wire touches.
+        touched: A guarded move ended on the touch (its final frame is the contact).
     """
 
     move: LinearMove
@@ -106,6 +114,10 @@ class MoveHandle:
     arc_phase: str | None = None
     arc_cycles: int = 0
     arc_fault: str = ''
+    stop_on_touch: bool = False
+    touched: bool = False
+    # a guarded move's phase: None (not started), 'sense', 'guard'
+    guard_phase: str | None = None
 
 
 @dataclass(frozen=True)
@@ -289,6 +301,9 @@ class RsiController:
         handle.finished_wall_s = time.time()
         if handle.arc_phase in ('strike', 'weld'):
             self._arc_off()
+        if handle.guard_phase is not None:
+            self._welder_out = dataclasses.replace(self._welder_out, touch_sense=False)
+            handle.guard_phase = None
         handle.done.set()
         self.finished.append(handle)
 
@@ -316,14 +331,23 @@ class RsiController:
                           and np.allclose(handle.move.start_rotation, self._nom_r, atol=1e-9)):
                     self._finish(handle, False, 'the nominal pose changed since the move was '
                                  'planned; plan it again', measured)
-                elif handle.arc is not None and self.welder is None:
+                elif (handle.arc is not None or handle.stop_on_touch) and self.welder is None:
                     self._finish(handle, False, 'this bridge has no welder channels '
-                                 '(welder_io_file): it cannot weld', measured)
+                                 '(welder_io_file): it cannot '
+                                 + ('weld' if handle.arc is not None else 'touch'), measured)
+                elif handle.stop_on_touch and not {'touch_sense', 'wire_touch'} <= (
+                        set(self.welder.outputs) | set(self.welder.inputs)):
+                    self._finish(handle, False, 'the welder channels have no touch_sense '
+                                 'output or no wire_touch input: no guarded move', measured)
                 else:
                     self._handle = handle
                     if handle.arc is not None:
                         handle.arc_phase = 'strike'
                         self._welder_out = handle.arc
+                    elif handle.stop_on_touch:
+                        handle.guard_phase = 'sense'
+                        self._welder_out = dataclasses.replace(self._welder_out, arc_on=False,
+                                                               touch_sense=True)
             elif kind == 'cancel':
                 if self._handle is command[1]:
                     self._handle.move.cancel()
@@ -550,8 +574,10 @@ class RsiController:
             want_r, want_p = self._cmd_r, self._cmd_p
         else:
             weave = None
-            if handle is not None and not (handle.arc_phase == 'strike'
-                                           and not self._welder_in.arc_established):
+            if handle is not None and not (
+                    (handle.arc_phase == 'strike' and not self._welder_in.arc_established)
+                    or handle.guard_phase == 'sense'
+                    or (handle.guard_phase == 'guard' and self._welder_in.wire_touch)):
                 nom_r, nom_p, weave = handle.move.peek()
                 advance = True
             if corr_pending:
@@ -591,8 +617,10 @@ class RsiController:
             handle = None
         elif handle is not None and handle.arc_phase is not None:
             handle = self._arc_cycle(handle, advance)
+        elif handle is not None and handle.guard_phase is not None:
+            handle = self._guard_cycle(handle, advance, measured)
         elif advance and handle is not None:
-            handle.move.advance()
+            self._advance(handle)
         self._nom_r, self._nom_p = nom_r, nom_p
         self._corr_r, self._corr_p, self._corr_pending = corr_r, corr_p, corr_pending
         if slewed:
@@ -636,10 +664,30 @@ class RsiController:
                     self._arc_off()
                     handle.move.cancel()
         if advance:
-            if handle.started_ipoc is None:
-                handle.started_ipoc = self._last_ipoc
-                handle.started_wall_s = time.time()
-            handle.move.advance()
+            self._advance(handle)
+        return handle
+
+    def _advance(self, handle: MoveHandle) -> None:
+        """The path one cycle on; its first cycle is the move's start."""
+        if handle.started_ipoc is None:
+            handle.started_ipoc = self._last_ipoc
+            handle.started_wall_s = time.time()
+        handle.move.advance()
+
+    def _guard_cycle(self, handle: MoveHandle, advance: bool,
+                     measured: tuple[float, ...]) -> MoveHandle | None:
+        """One applied cycle of a guarded move; returns the handle, None when it touched."""
+        if handle.guard_phase == 'sense':
+            handle.guard_phase = 'guard'      # the next datagram's input is sensed
+            return handle
+        if self._welder_in.wire_touch:
+            handle.touched = True
+            handle.current_frame = measured
+            self._handle = None
+            self._finish(handle, True, 'touched', measured)
+            return None
+        if advance:
+            self._advance(handle)
         return handle
 
     def _complete_finishing(self, measured: tuple[float, ...]) -> None:

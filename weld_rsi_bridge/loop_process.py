@@ -13,7 +13,7 @@ server's (``port``, ``connected``, counters, ``events``, ``heartbeat``,
 The link is one ``AF_UNIX`` ``SOCK_SEQPACKET`` socket pair (one pickled tuple
 per message, order kept):
 
-* node -> loop: commands (``('move', id, spec, arc)``, ``('cancel', id)``,
+* node -> loop: commands (``('move', id, spec, arc, stop_on_touch)``, ``('cancel', id)``,
   ``('correct', ...)``, ``('stop', reason)``, ``('reset',)``,
   ``('clear_correction',)``, ``('limits', SafetyLimits)``, ``('welder', outputs)``),
   ``('heartbeat',)``,
@@ -115,15 +115,15 @@ class _ChildLink:
             if kind == 'heartbeat':
                 server.heartbeat()
             elif kind == 'move':
-                _, move_id, spec, arc = message
+                _, move_id, spec, arc, stop_on_touch = message
                 try:
-                    handle = MoveHandle(LinearMove(*spec), arc=arc)
+                    handle = MoveHandle(LinearMove(*spec), arc=arc, stop_on_touch=stop_on_touch)
                 except MoveRejected as exc:
                     self._send_important(('done', move_id, False, f'refused: {exc}', None,
                                           float('nan'), float('nan'), 0.0, 0.0,
                                           _pack_snapshot(controller.snapshot),
                                           _pack_nominal(controller._nominal),
-                                          (None, None, float('nan'), float('nan'))))
+                                          (None, None, float('nan'), float('nan'), False)))
                     continue
                 handle.move_id = move_id
                 self.handles[move_id] = handle
@@ -186,7 +186,8 @@ class _ChildLink:
                                   handle.remaining_mm, _pack_snapshot(controller.snapshot),
                                   _pack_nominal(controller._nominal),
                                   (handle.started_ipoc, handle.finished_ipoc,
-                                   handle.started_wall_s, handle.finished_wall_s)))
+                                   handle.started_wall_s, handle.finished_wall_s,
+                                   handle.touched)))
         while server.events:
             self._send_important(('event', server.events.popleft()))
         if not self._flush():
@@ -407,7 +408,7 @@ class RsiLoopProcess:
             spec = (m.start_rotation, m.start_position_mm, m.target_rotation,
                     m.target_position_mm, m.speed_mm_s, m.acceleration_mm_s2, m.cycle_s,
                     self.rotation_speed_deg_s, m.weave)
-            if not self._send(('move', move_id, spec, handle.arc)):
+            if not self._send(('move', move_id, spec, handle.arc, handle.stop_on_touch)):
                 self._fail(move_id, 'the RSI loop process has ended')
         elif kind == 'cancel':
             self._send(('cancel', getattr(command[1], 'move_id', None)))
@@ -508,7 +509,7 @@ class RsiLoopProcess:
                     handle.orientation_error_deg = orientation_error_deg
                     handle.progress, handle.remaining_mm = progress, remaining_mm
                     (handle.started_ipoc, handle.finished_ipoc, handle.started_wall_s,
-                     handle.finished_wall_s) = stamps
+                     handle.finished_wall_s, handle.touched) = stamps
                     if frame is not None:
                         handle.current_frame = frame
                     handle.done.set()

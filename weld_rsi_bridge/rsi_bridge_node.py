@@ -7,8 +7,9 @@ neither a stalled executor nor this process's GIL ever delays a reply, and if
 this process dies the loop sends the RSI stop signal and exits.
 
 Interfaces:
-    action ``/rsi/move_linear`` (weld_interfaces/MoveLinear; a goal with ``arc_on`` welds:
-        the welder's outputs in the reply, ``welder_io_file`` says which fields)
+    action ``/rsi/move_linear`` (weld_interfaces/MoveLinear; a goal with ``arc_on`` welds,
+        one with ``stop_on_touch`` stops where the wire touches: the welder's I/O in the
+        RSI fields ``welder_io_file`` names)
     topic ``/rsi/tcp_pose`` (geometry_msgs/PoseStamped, base, measured RIst, from the RSI thread)
     topic ``/rsi/state`` (weld_interfaces/RobotState)
     subscription ``/rsi/correction`` (weld_interfaces/PoseCorrection): each applied once
@@ -310,8 +311,11 @@ class RsiBridgeNode(Node):
             handle = self.controller.plan_move(target.rotation, target.position_mm,
                                                goal.speed * MM_PER_M, goal.acceleration * MM_PER_M,
                                                weave)
+            if goal.arc_on and goal.stop_on_touch:
+                raise MoveRejected('a move cannot both weld (arc_on) and touch (stop_on_touch)')
             if goal.arc_on:
                 handle.arc = arc_from_goal(goal.wire_feed_speed, goal.current, goal.voltage)
+            handle.stop_on_touch = bool(goal.stop_on_touch)
         except (MoveRejected, ConversionError, WeldError) as exc:
             self.get_logger().error(f'move refused: {exc}')
             result.success = False
@@ -334,6 +338,7 @@ class RsiBridgeNode(Node):
         if handle.final_frame is not None:
             result.final_pose = frame_to_stamped(handle.final_frame, self._stamp())
         result.position_error = handle.position_error_mm / MM_PER_M
+        result.touched = bool(handle.touched)
         if handle.started_ipoc is not None:
             result.started = self._stamp(handle.started_ipoc, handle.started_wall_s)
         if handle.finished_ipoc is not None:

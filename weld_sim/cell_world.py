@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from weld_core.frames import Pose, homogeneous
-from weld_rsi_bridge.welder_channels import NO_OUTPUTS, WelderInputs, WelderOutputs
+from weld_rsi_bridge.welder_channels import NO_OUTPUTS, WelderChannels, WelderInputs, WelderOutputs
 from weld_sim.calibration import CellCalibration
 from weld_sim.camera_model import CameraRenderer, CameraSpec
 from weld_sim.errors import ArcRefusedError
@@ -488,3 +488,43 @@ class CellWorld:
             truth = self.scene.ground_truth()
             truth['fill'] = self.welder.fill_summary()
             return truth
+
+
+class WiredCell:
+    """The world wired to the simulated controller's I/O through the welder's channels.
+
+    :meth:`sample` is the world's step for one datagram: the outputs of the
+    reply the controller applied last (decoded only when they changed), the
+    world's cycle at the TCP the datagram reports, and the inputs it then
+    carries (written only when they changed).
+
+    Args:
+        world: The world.
+        channels: The welder's channels (None: no I/O; the world is stepped alone).
+    """
+
+    def __init__(self, world: CellWorld, channels: WelderChannels | None) -> None:
+        self.world = world
+        self.channels = channels
+        self._fields = channels.output_fields if channels is not None else ()
+        self._values: tuple | None = None
+
+    def sample(self, robot, sim_time_s: float) -> CycleEvents | None:
+        """Step the world for the datagram ``robot`` is about to send (a weld_sim.rsi_robot.RsiRobot).
+
+        Returns:
+            What the cycle produced, as :meth:`CellWorld.cycle`.
+        """
+        world, channels = self.world, self.channels
+        outputs = None
+        if channels is not None:
+            received = robot.received
+            values = tuple(received.get(k) for k in self._fields)
+            if values != self._values:
+                self._values = values
+                outputs = channels.decode_outputs(received)
+        inputs = world.inputs
+        events = world.cycle(sim_time_s, robot.rotation, robot.position_mm, robot.moved, outputs)
+        if channels is not None and world.inputs is not inputs:
+            robot.set_inputs(channels.encode_inputs(world.inputs))
+        return events

@@ -491,7 +491,8 @@ class RsiRobotLoop:
                  bind_address: tuple[str, int] = ('0.0.0.0', 0),
                  on_cycle: Callable[[RsiRobot], None] | None = None, rt_priority: int = 0,
                  pace: PaceGate | None = None, rest_real_time_factor: float = 0.0,
-                 fast_link_timeout_s: float = 2.0):
+                 fast_link_timeout_s: float = 2.0,
+                 on_sample: Callable[[RsiRobot], None] | None = None):
         """Open the socket (not yet running).
 
         Args:
@@ -512,6 +513,10 @@ class RsiRobotLoop:
             on_cycle: Called on the loop thread once per cycle with the state the cycle's
                 datagram reports, right after sending it (publishing overlaps the PC's
                 reply), and once more when RSI stops.
+            on_sample: Called on the loop thread once per cycle right before its
+                datagram is built, with the state it reports: the cell's I/O is
+                sampled at that instant, so the inputs it sets (:meth:`RsiRobot.set_inputs`)
+                go out with the pose they were sampled at.
             rt_priority: SCHED_FIFO priority of the loop thread, 1..99, as the controller's
                 RSI runs in real time (0: normal scheduling; where not permitted it runs
                 normally and says so in :attr:`events`).
@@ -527,6 +532,7 @@ class RsiRobotLoop:
         self.rest_real_time_factor = float(rest_real_time_factor)
         self.fast_link_timeout_s = float(fast_link_timeout_s)
         self.on_cycle = on_cycle
+        self.on_sample = on_sample
         self.rt_priority = int(rt_priority)
         self.pace = pace
         self.replies = 0
@@ -538,6 +544,7 @@ class RsiRobotLoop:
         self.events: list[str] = []
         self._pause_until = 0.0
         self._sampled_ipoc: int | None = None   # the IPOC on_cycle last saw
+        self._io_ipoc: int | None = None        # the IPOC on_sample last saw
         self._rejected = False      # fast mode: this cycle got a wrong reply (not a stale one)
         self._lock = threading.Lock()      # guards restart() against a cycle in progress
         self._running = threading.Event()
@@ -693,6 +700,12 @@ class RsiRobotLoop:
             with self._lock:
                 if stale_possible:
                     self._drain_stale()
+                if self.on_sample is not None and robot.ipoc != self._io_ipoc:
+                    self._io_ipoc = robot.ipoc      # once per cycle: a resend is no new one
+                    try:
+                        self.on_sample(robot)
+                    except Exception as exc:  # noqa: BLE001 - as on_cycle
+                        self.events.append(f'on_sample failed: {exc!r}')
                 # During a pause the datagram is lost on the way: the cycle runs, unanswered.
                 if time.monotonic() >= self._pause_until:
                     try:

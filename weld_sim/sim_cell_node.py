@@ -69,7 +69,7 @@ from weld_rsi_bridge.welder_channels import WelderChannels, load_welder_channels
 from weld_sim.calibration import camera_from_dict, config_dir, read_yaml
 from weld_sim.camera_model import CameraSpec
 from weld_sim.cell_world import (ArcSettings, CellSettings, CellWorld, CycleEvents,
-                                 FrameCapture, FrameRequest, WelderStatus)
+                                 FrameCapture, FrameRequest, WelderStatus, WiredCell)
 from weld_sim.conversions import deposits_to_msg, ground_truth_to_msg
 from weld_sim.errors import ArcRefusedError
 from weld_sim.node_common import start_sim_node
@@ -202,8 +202,8 @@ class SimCellNode(Node):
             self.get_logger().fatal(f'cannot start: {exc}')
             raise SystemExit(2) from None
         self._nominal = nominal
-        self._output_fields = self._channels.output_fields if self._channels else ()
-        self._output_values: tuple | None = None
+        self._wired = WiredCell(self._world, self._channels)
+        self._events: CycleEvents | None = None     # of the cycle sampled, to publish
         self._fast = p['fast_mode']
         self._clock_every = p['clock_every_n_cycles']
         self._pose_every = p['pose_every_n_cycles']
@@ -263,7 +263,8 @@ class SimCellNode(Node):
                                  max_real_time_factor=p['max_real_time_factor'],
                                  rest_real_time_factor=p['rest_real_time_factor'],
                                  fast_link_timeout_s=p['fast_link_timeout_s'],
-                                 on_cycle=self._on_cycle, rt_priority=p['rt_priority'],
+                                 on_cycle=self._on_cycle, on_sample=self._on_sample,
+                                 rt_priority=p['rt_priority'],
                                  pace=self.pace_gate if self._fast else None)
         self._world.set_transfer(p['profiler.transfer_on_start'])
         self.create_timer(0.2, self._publish_status, clock=steady)
@@ -325,24 +326,18 @@ class SimCellNode(Node):
         return self.robot.sim_time_s if self._fast else \
             self.get_clock().now().nanoseconds * 1e-9
 
+    def _on_sample(self, robot: RsiRobot) -> None:
+        """The world at the instant of the datagram about to go out (its I/O with it)."""
+        self._events = self._wired.sample(robot, self._now_s())
+
     def _on_cycle(self, robot: RsiRobot) -> None:
+        """What the sampled cycle produced, published while the bridge works on its reply."""
         t = self._now_s()
         if self._fast and robot.cycles % self._clock_every == 0:
             self._clock_pub.publish(ClockMsg(clock=seconds_to_stamp(t)))
         if robot.cycles % self._pose_every == 0:
             self._pose_pub.publish(frame_to_stamped(robot.frame, seconds_to_stamp(t)))
-        outputs = None
-        if self._channels is not None:
-            received = robot.received
-            values = tuple(received.get(k) for k in self._output_fields)
-            if values != self._output_values:      # decoded only when the reply changed them
-                self._output_values = values
-                outputs = self._channels.decode_outputs(received)
-        world = self._world
-        inputs = world.inputs
-        events = world.cycle(t, robot.rotation, robot.position_mm, robot.moved, outputs)
-        if world.inputs is not inputs and self._channels is not None:
-            robot.set_inputs(self._channels.encode_inputs(world.inputs))
+        events, self._events = self._events, None
         if events is not None:
             self._publish_events(events)
 
