@@ -182,7 +182,8 @@ def surface_height_mm(point_base):
 
 
 class FakeCell(Node):
-    """The RSI bridge's move_linear (instant moves) and the welder's touch input."""
+    """The RSI bridge's move_linear (instant moves; a guarded one stops at the first
+    point touching, to 0.01 mm) and the welder's touch input."""
 
     def __init__(self, start, context, sensing_switch=True):
         super().__init__('fake_cell', context=context)
@@ -191,6 +192,7 @@ class FakeCell(Node):
         group = ReentrantCallbackGroup()
         self.sensing = False
         self.sensing_switches = []
+        self.contacts = []
         self.state_pub = self.create_publisher(WelderState, '/welder/state', STATE_QOS)
         self.create_timer(0.02, self.publish_state, callback_group=group)
         ActionServer(self, MoveLinear, '/rsi/move_linear', self.execute, callback_group=group)
@@ -198,8 +200,9 @@ class FakeCell(Node):
             self.create_service(SetBool, '/welder/touch_sensing', self.switch_sensing,
                                 callback_group=group)
 
-    def touching(self):
-        return bool(self.pose.position_mm[2] <= surface_height_mm(self.pose.position_mm))
+    def touching(self, pose=None):
+        pose = pose or self.pose
+        return bool(pose.position_mm[2] <= surface_height_mm(pose.position_mm))
 
     def publish_state(self):
         # the input is live only with the sensing on, as the welder's
@@ -215,19 +218,31 @@ class FakeCell(Node):
         target = msg_to_pose(goal_handle.request.target.pose)
         # the wire must not be dragged sideways while touching
         self.moves.append((self.touching(), self.pose, target))
+        touched = False
+        if goal_handle.request.stop_on_touch:
+            start = self.pose.position_mm
+            steps = int(np.ceil(np.linalg.norm(target.position_mm - start) / 0.01))
+            for k in range(steps + 1):
+                point = Pose(start + (target.position_mm - start) * k / max(steps, 1),
+                             target.quaternion_xyzw)
+                if self.touching(point):
+                    target, touched = point, True
+                    self.contacts.append(point)
+                    break
         self.pose = target
         goal_handle.succeed()
-        result = MoveLinear.Result(success=True, message='ok')
+        result = MoveLinear.Result(success=True, message='ok', touched=touched)
         result.final_pose = pose_to_stamped(target, 'base', self.get_clock().now().to_msg())
         return result
 
 
-def touch_sense(ros_context, graph, sensing_switch=True):
+def touch_sense(ros_context, graph, sensing_switch=True, mode='guarded'):
     """Run touch sensing from the initial torch pose against a fake cell: (cell, result)."""
     add, thread = graph
     start = initial_torch_pose(JOINT, TorchPoseParameters(standoff_mm=12.0))
     cell = add(FakeCell(start, ros_context, sensing_switch))
-    add(TouchSensingNode(context=ros_context))
+    add(TouchSensingNode(context=ros_context,
+                         parameter_overrides=[Parameter('search_mode', value=mode)]))
     client_node = add(Node('client', context=ros_context))
     client = ThreadSafeActionClient(client_node, TouchSense, '/touch_sensing/touch_sense')
     thread.start()
@@ -237,8 +252,9 @@ def touch_sense(ros_context, graph, sensing_switch=True):
     return cell, wait_for(handle.get_result_async(), 60.0).result
 
 
-def test_touch_sensing_ends_in_the_groove(ros_context, graph):
-    cell, result = touch_sense(ros_context, graph)
+@pytest.mark.parametrize('mode', ['guarded', 'steps'])
+def test_touch_sensing_ends_in_the_groove(ros_context, graph, mode):
+    cell, result = touch_sense(ros_context, graph, mode=mode)
     assert result.success, result.message
     groove = np.array([result.groove_point.x, result.groove_point.y, result.groove_point.z]) * 1e3
     x_w = JOINT.inverse().transform_points(groove)[0, 0]
@@ -249,11 +265,20 @@ def test_touch_sensing_ends_in_the_groove(ros_context, graph):
         lateral = np.linalg.norm((after.position_mm - before.position_mm)[:2])
         assert not (touching_before and lateral > 0.5), 'wire dragged while touching'
     assert not cell.touching()   # lifted off at the end
-    assert cell.sensing_switches == [True, False]
+    if mode == 'guarded':
+        # every touch where the robot stopped on it, at the surface; the welder's
+        # switch is not used (the bridge switches the sensing with each probe)
+        assert cell.sensing_switches == []
+        assert [round(z * 1e3, 6) for z in result.touched_z] == \
+            [round(c.position_mm[2], 6) for c in cell.contacts]
+        for contact in cell.contacts:
+            assert 0.0 <= surface_height_mm(contact.position_mm) - contact.position_mm[2] < 0.011
+    else:
+        assert cell.sensing_switches == [True, False]
 
 
 def test_touch_sensing_without_the_welders_switch_fails_before_any_move(ros_context, graph):
-    cell, result = touch_sense(ros_context, graph, sensing_switch=False)
+    cell, result = touch_sense(ros_context, graph, sensing_switch=False, mode='steps')
     assert not result.success
     assert '/welder/touch_sensing is not available' in result.message
     assert cell.moves == []
