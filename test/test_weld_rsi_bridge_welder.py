@@ -176,12 +176,13 @@ def _cycles(log, first_ipoc, last_ipoc):
 
 
 @pytest.mark.parametrize('strike_cycles', [1, 5])
-@pytest.mark.parametrize('fast', [True, False], ids=['fast', 'realtime'])
 def test_a_weld_strikes_holds_until_established_and_ends_the_arc_with_the_path(
-        channels, strike_cycles, fast):
+        channels, strike_cycles):
+    # fast mode: a slow reply holds the cycle instead of making it late, so the
+    # cycles counted below are exact however loaded the machine is
     target = (350.0, 230.0, 150.0, 0.0, 90.0, 0.0)         # 30 mm at 20 mm/s
     power = PowerSource(channels, strike_cycles=strike_cycles)
-    with WeldingCell(channels, power, fast=fast) as cell:
+    with WeldingCell(channels, power) as cell:
         handle = cell.weld(target)
         assert handle.success, handle.message
         log = power.log
@@ -304,3 +305,25 @@ def test_a_guarded_move_already_touching_does_not_move(channels):
         log = power.log
     assert handle.success and handle.touched
     assert all(np.allclose(entry[2], START[:3]) for entry in log)
+
+
+def test_a_cancelled_weld_takes_the_arc_off_at_once_and_stops_on_a_ramp(channels):
+    power = PowerSource(channels, strike_cycles=2)
+    with WeldingCell(channels, power, fast=False) as cell:
+        handle = cell.controller.plan_move(kuka_abc_to_matrix(0.0, 90.0, 0.0),
+                                           np.array([350.0, 300.0, 150.0]), 20.0, 500.0)
+        handle.arc = ARC
+        cell.controller.submit(('move', handle))
+        deadline = time.monotonic() + 10.0
+        while handle.progress < 0.1 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        cell.controller.submit(('cancel', handle))
+        assert handle.done.wait(10.0)
+        time.sleep(0.05)
+        log = power.log
+    assert not handle.success and handle.message == 'cancelled'
+    off = next(i for i in range(len(log)) if i and log[i - 1][1].arc_on and not log[i][1].arc_on)
+    moved = [i for i in range(1, len(log)) if not np.array_equal(log[i][2], log[i - 1][2])]
+    # the arc went off while the ramp was still moving the torch (0.4 mm at 500 mm/s^2)
+    assert off < moved[-1]
+    assert not any(entry[1].arc_on for entry in log[off:])

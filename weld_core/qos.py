@@ -3,23 +3,15 @@
 * :data:`SENSOR_QOS`: laser profiles (best effort, keep last 100: 50 ms of a
   2 kHz profiler, so that a subscriber's executor busy for a moment loses none;
   rclpy's sensor-data profile keeps 5).
-* :data:`LATEST_QOS`: a consumer of a high-rate stream that acts on its newest
-  sample only (the simulated camera on the true TCP pose): best
-  effort, keep last 1, so that a busy executor never works through a backlog
-  of stale poses.
-* :data:`LOCKSTEP_QOS`: a simulated device that paces sim time (weld_sim.pacing)
-  and must see every true TCP pose: reliable, keep last 100 (more than its
-  pacing lead lets through).
 * :data:`IMAGE_QOS`: camera frames: reliable, keep last 2. A 5 MP mono8 frame is
   5 MB, about 80 UDP fragments; with best effort one lost fragment loses the
-  frame (measured here: 1 of 5 software-triggered frames arrived, against 5 of
-  5 reliable, 30-60 ms each). Publishers and subscribers of images take
+  frame. Publishers and subscribers of images take
   ``QoSOverridingOptions.with_default_policies()``, so a camera driver that
   only offers best effort is matched with the ROS 2 parameter
   ``qos_overrides./camera/image_raw.subscription.reliability:=best_effort``.
 * :data:`LATCHED_QOS`: latched state (calibration, joints, schedules, ground
   truth): reliable, transient local, depth 1, so a late subscriber still gets it.
-* :data:`COMMAND_QOS`: commands, sensor corrections and the sim's pace horizons: reliable, keep last 100,
+* :data:`COMMAND_QOS`: commands and sensor corrections: reliable, keep last 100,
   so none is dropped.
 * :data:`STATE_QOS`: high-rate state (TCP pose, robot state, job status):
   reliable, keep last 10.
@@ -35,20 +27,6 @@ SENSOR_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=100,
     reliability=ReliabilityPolicy.BEST_EFFORT,
-    durability=DurabilityPolicy.VOLATILE,
-)
-
-LATEST_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=1,
-    reliability=ReliabilityPolicy.BEST_EFFORT,
-    durability=DurabilityPolicy.VOLATILE,
-)
-
-LOCKSTEP_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=100,
-    reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
 

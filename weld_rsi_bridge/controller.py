@@ -350,6 +350,9 @@ class RsiController:
                                                                touch_sense=True)
             elif kind == 'cancel':
                 if self._handle is command[1]:
+                    if self._handle.arc_phase in ('strike', 'weld'):
+                        self._handle.arc_phase = 'ended'     # the arc goes off now, not
+                        self._arc_off()                       # at the end of the ramp
                     self._handle.move.cancel()
             elif kind == 'correct':
                 self._add_correction(np.asarray(command[1], float), np.asarray(command[2], float))
