@@ -228,15 +228,18 @@ class LaserProfilerNode(Node):
         Only the hand-over happens under the lock, so that profiles keep
         arriving while others are measured.
         """
+        # with the pose stream off (after a scan) nothing waits: no later pose comes,
+        # and in fast mode sim time waits for every profile's answer
+        waiting = self._pose_stream.active
         with self._lock:
-            if not len(self._poses):
+            if waiting and not len(self._poses):
                 return
-            latest = self._poses.latest_stamp_s
+            latest = self._poses.latest_stamp_s if len(self._poses) else math.inf
             ready, keep = [], []
             for item in self._pending:
                 # a profile newer than the newest pose waits for a later pose, however
                 # late the poses are (measured against a pose, never extrapolated)
-                (keep if latest < item[0] else ready).append(item)
+                (keep if waiting and latest < item[0] else ready).append(item)
             if len(keep) > 2000:     # no pose for seconds: the pose stream is gone
                 self._unposed += len(keep) - 2000 if self._recording is not None else 0
                 keep = keep[-2000:]
@@ -317,6 +320,7 @@ class LaserProfilerNode(Node):
                 scan = self._evaluate(goal, *recorded)
             finally:
                 self._pose_stream.switch(self._transfer is None)
+                self._process_ready()           # what still waited for a pose, answered
         except _Cancelled:
             goal_handle.canceled()
             result.message = 'scan cancelled'

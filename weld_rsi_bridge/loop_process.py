@@ -21,9 +21,11 @@ per message, order kept):
   The loop reads them without blocking after each reply, before it prepares
   the next one, so a command takes effect within two cycles.
 * loop -> node: ``('state', ...)`` once per ``state_every`` cycles of the robot's
-  clock (the first cycle whose IPOC enters the next window of ``state_every``
-  cycles, so that the states fall on the same cycles however the replies went;
-  dropped, never waited for, when the node does not read), ``('done', id, ...)`` when a move
+  clock: in the first cycle of each move's path and then every ``state_every``
+  cycles of the robot's clock (IPOC) from it, so that the poses a node
+  interpolates fall on the same places of a motion however long the rests
+  before it and however the replies went; dropped, never waited for, when the
+  node does not read), ``('done', id, ...)`` when a move
   ends and ``('event', text)`` (queued until the node reads them).
 
 The UDP socket is bound by the node (so a bad port fails there) and handed to
@@ -95,6 +97,7 @@ class _ChildLink:
         self.dropped_states = 0
         self._window_ms = self.state_every * server.controller._cycle_ms
         self._last_window: int | None = None
+        self._origin_ipoc = 0          # the windows count from the latest path's first cycle
         self._events_seen = 0
 
     def _poll(self) -> None:
@@ -193,7 +196,12 @@ class _ChildLink:
         if not self._flush():
             return
         ipoc = controller._last_ipoc
-        window = ipoc // self._window_ms if ipoc is not None else None
+        handle = controller._handle
+        if handle is not None and handle.started_ipoc is not None and \
+                handle.started_ipoc > self._origin_ipoc:
+            self._origin_ipoc = handle.started_ipoc
+            self._last_window = None
+        window = (ipoc - self._origin_ipoc) // self._window_ms if ipoc is not None else None
         if force_state or window != self._last_window:
             self._last_window = window
             try:

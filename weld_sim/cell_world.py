@@ -7,10 +7,10 @@ and the camera's samples that fall due. Requests from the graph (arc on and
 off, touch sensing, profile transfer, a camera trigger) take the world's lock
 and act at the TCP of the latest cycle, so nothing can move between a check
 and its effect. The welder's I/O channels (:mod:`weld_rsi_bridge.welder_channels`)
-come with the cycle itself: the outputs of the reply the controller applied
-in that cycle strike or stop the arc and switch touch sensing there, and
-:attr:`CellWorld.inputs` (arc established, wire touch) is what the robot's
-next datagram reports.
+come with the cycle itself (:class:`WiredCell`): the outputs of the reply the
+controller applied last strike or stop the arc and switch touch sensing at the
+instant of the datagram about to go out, and :attr:`CellWorld.inputs` (arc
+established, wire touch) is what that datagram reports.
 
 What the world does must not depend on how long the graph took between two
 motions (in fast mode the rests last what the graph's latencies last). So the
@@ -236,8 +236,8 @@ class CellWorld:
             position_mm: True TCP position in base, mm.
             moving: Whether the TCP moved since the previous cycle (a resting torch's
                 touch input cannot change).
-            outputs: The welder's outputs the controller applied in this cycle,
-                None when they did not change.
+            outputs: The welder's outputs of the reply the controller applied
+                last, None when they did not change.
 
         Returns:
             What to publish, or None when nothing happened.
