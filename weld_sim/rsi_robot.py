@@ -2,8 +2,9 @@
 
 :class:`RsiRobot` is the controller logic (no sockets): each cycle it formats
 ``<Rob Type="KUKA">`` with the SEND elements of its RSI_EthernetConfig.xml
-(RIst, RSol, AIPos, ASPos, Delay, Digout, IPOC), takes at most one valid
-``<Sen>`` reply for that cycle's IPOC, and at the end of the cycle applies it:
+(RIst, RSol, AIPos, ASPos, Delay, Digout, the cell's inputs such as the
+welder's, IPOC), takes at most one valid ``<Sen>`` reply for that cycle's
+IPOC, and at the end of the cycle applies it:
 
 * a reply that is missing, has a wrong IPOC, cannot be parsed, or comes after
   the next datagram went out is *late*: Delay D (late replies since RSI
