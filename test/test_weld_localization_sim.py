@@ -63,7 +63,9 @@ def graph_file(tmp_path, start: Pose) -> str:
         # /clock that may not have reached the bridge yet (stamped 0 at the start)
         {'name': 'rsi_bridge', 'executable': 'rsi_bridge', 'required': True,
          'parameters': {'rsi_config': RSI_CONFIG, 'correction_mode': 'relative',
-                        'use_sim_time': False, 'stamp_from_ipoc': True}},
+                        'use_sim_time': False, 'stamp_from_ipoc': True,
+                        # touch sensing's guarded probes switch the welder's sensing
+                        'welder_io_file': str(REPO_ROOT / 'config' / 'cell' / 'welder_io.yaml')}},
         {'name': 'qr_localizer', 'executable': 'qr_localizer', 'required': True,
          'parameters': {'camera_trigger_service': '/camera/trigger'}},
         {'name': 'touch_sensing', 'executable': 'touch_sensing', 'required': True}]

@@ -301,7 +301,7 @@ class ReplayCell:
 
     # -- the replayed robot
     def _execute_move(self, goal_handle):
-        from weld_core.conversions import msg_to_pose
+        from weld_core.conversions import msg_to_pose, seconds_to_stamp
         from weld_interfaces.action import MoveLinear
 
         result = MoveLinear.Result()
@@ -347,6 +347,10 @@ class ReplayCell:
             return result
         result.success = self.error is None and not self._stop.is_set()
         result.message = self.error or line
+        # the move's cycles as the recording has them: from its last pose at rest
+        # before it to its first at rest after it
+        result.started = seconds_to_stamp(segment.start_s)
+        result.finished = seconds_to_stamp(segment.end_s)
         (goal_handle.succeed if result.success else goal_handle.abort)()
         return result
 
