@@ -242,3 +242,15 @@ def test_sim_cell_in_another_process_real_time(ros_context):
         except subprocess.TimeoutExpired:
             process.kill()
             process.wait()
+
+
+def test_welder_channels_the_rsi_config_lacks_stop_the_bridge_at_start(ros_context, tmp_path):
+    channels = tmp_path / 'welder_io.yaml'
+    channels.write_text('outputs: {arc_on: {field: DiO, bit: 0}}\n'
+                        'inputs: {arc_established: {field: Weld.Arc}}\n')
+    with pytest.raises(SystemExit) as stop:
+        RsiBridgeNode(context=ros_context, parameter_overrides=[
+            Parameter('rsi_config', value=config_path('relative')), Parameter('port', value=0),
+            Parameter('bind_ip', value='127.0.0.1'),
+            Parameter('welder_io_file', value=str(channels))])
+    assert stop.value.code == 2

@@ -217,6 +217,22 @@ class RsiController:
         self._reset_state()
 
     @property
+    def last_ipoc(self) -> int | None:
+        """IPOC of the latest robot datagram (None before the first)."""
+        return self._last_ipoc
+
+    @property
+    def cycle_ms(self) -> int:
+        """The RSI cycle, ms (the IPOC's step)."""
+        return self._cycle_ms
+
+    @property
+    def path_start_ipoc(self) -> int | None:
+        """IPOC of the first cycle of the running move's path (None: none runs, or it holds)."""
+        handle = self._handle
+        return handle.started_ipoc if handle is not None else None
+
+    @property
     def input_fields(self) -> tuple[str, ...]:
         """SEND fields this controller reads besides RIst, RSol and Delay (the welder's inputs)."""
         return self.welder.input_fields if self.welder is not None else ()

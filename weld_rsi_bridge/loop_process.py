@@ -95,7 +95,7 @@ class _ChildLink:
         self.handles: dict[int, MoveHandle] = {}
         self.outbox: collections.deque[bytes] = collections.deque()
         self.dropped_states = 0
-        self._window_ms = self.state_every * server.controller._cycle_ms
+        self._window_ms = self.state_every * server.controller.cycle_ms
         self._last_window: int | None = None
         self._origin_ipoc = 0          # the windows count from the latest path's first cycle
         self._events_seen = 0
@@ -195,11 +195,10 @@ class _ChildLink:
             self._send_important(('event', server.events.popleft()))
         if not self._flush():
             return
-        ipoc = controller._last_ipoc
-        handle = controller._handle
-        if handle is not None and handle.started_ipoc is not None and \
-                handle.started_ipoc > self._origin_ipoc:
-            self._origin_ipoc = handle.started_ipoc
+        ipoc = controller.last_ipoc
+        started = controller.path_start_ipoc
+        if started is not None and started > self._origin_ipoc:
+            self._origin_ipoc = started
             self._last_window = None
         window = (ipoc - self._origin_ipoc) // self._window_ms if ipoc is not None else None
         if force_state or window != self._last_window:

@@ -128,9 +128,15 @@ class RsiBridgeNode(Node):
         super().__init__('rsi_bridge', **kwargs)
         declare(self, _parameters())
         config_path = self.get_parameter('rsi_config').value
-        config = load_rsi_config(config_path)
         welder_file = self.get_parameter('welder_io_file').value
-        welder = load_welder_channels(welder_file) if welder_file else None
+        try:
+            config = load_rsi_config(config_path)
+            welder = load_welder_channels(welder_file) if welder_file else None
+            if welder is not None:
+                welder.check(config)      # here, not in the loop process: one clear line
+        except WeldError as exc:
+            self.get_logger().fatal(f'cannot start: {exc}')
+            raise SystemExit(2) from None
         cycle_ms = self.get_parameter('cycle_ms').value
         self._mode = self.get_parameter('correction_mode').value
         if self._mode not in MODES:

@@ -275,9 +275,9 @@ class CellWorld:
             if frame is not None:
                 events = events or CycleEvents()
                 events.frame = frame
-            inputs = WelderInputs(self._arc is not None, True, self._touching)
-            if inputs != self.inputs:
-                self.inputs = inputs
+            burning = self._arc is not None
+            if burning != self.inputs.arc_established or self._touching != self.inputs.wire_touch:
+                self.inputs = WelderInputs(burning, True, self._touching)
             if self._deposits_changed or self._pending_messages:
                 events = events or CycleEvents()
                 events.deposits_changed = self._deposits_changed
