@@ -1,8 +1,12 @@
 """The QoS profiles of the graph, named once.
 
-* :data:`SENSOR_QOS`: laser profiles (best effort, keep last 100: 50 ms of a
-  2 kHz profiler, so that a subscriber's executor busy for a moment loses none;
-  rclpy's sensor-data profile keeps 5).
+* :data:`SENSOR_QOS`: laser profiles and their features: reliable, keep last
+  100 (50 ms of a 2 kHz profiler, so that a subscriber's executor busy for a
+  moment loses none). Best effort drops profiles on a loaded machine, and a
+  scan that misses one measures another groove. The profile topic's publishers
+  and subscribers take ``QoSOverridingOptions.with_default_policies()``, so a
+  driver that only offers best effort is matched with
+  ``qos_overrides./scancontrol_pointcloud.subscription.reliability:=best_effort``.
 * :data:`IMAGE_QOS`: camera frames: reliable, keep last 2. A 5 MP mono8 frame is
   5 MB, about 80 UDP fragments; with best effort one lost fragment loses the
   frame. Publishers and subscribers of images take
@@ -14,7 +18,8 @@
 * :data:`COMMAND_QOS`: commands and sensor corrections: reliable, keep last 100,
   so none is dropped.
 * :data:`STATE_QOS`: high-rate state (TCP pose, robot state, job status):
-  reliable, keep last 10.
+  reliable, keep last 100, so a subscriber busy for a moment loses no TCP pose
+  (a scan interpolates its profiles' poses between them).
 * :data:`RECORD_QOS`: a latched history (one record per joint of a job):
   reliable, transient local, keep last 100.
 * :data:`CLOCK_QOS`: the simulated ``/clock`` (keep last 1, best effort, as
@@ -26,7 +31,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 SENSOR_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=100,
-    reliability=ReliabilityPolicy.BEST_EFFORT,
+    reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
 
@@ -53,7 +58,7 @@ IMAGE_QOS = QoSProfile(
 
 STATE_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
-    depth=10,
+    depth=100,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )

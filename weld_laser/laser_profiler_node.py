@@ -33,6 +33,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
+from rclpy.qos_overriding_options import QoSOverridingOptions
 from sensor_msgs.msg import PointCloud2
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
@@ -102,7 +103,9 @@ class LaserProfilerNode(Node):
                                                   SENSOR_QOS)
         self._path_pub = self.create_publisher(Path, '/laser/seam_path', LATCHED_QOS)
         self.create_subscription(PointCloud2, '/scancontrol_pointcloud', self._on_cloud,
-                                 SENSOR_QOS, callback_group=self._group)
+                                 SENSOR_QOS, callback_group=self._group,
+                                 qos_overriding_options=QoSOverridingOptions
+                                 .with_default_policies())
         # where this node switches the profile transfer, profiles come only during its
         # scans, and so are the poses taken (25-50 Hz of sim time: 500-1 000 callbacks
         # a wall second at 20x)

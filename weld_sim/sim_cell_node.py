@@ -217,9 +217,9 @@ class SimCellNode(Node):
             else None
         self._pose_pub = self.create_publisher(PoseStamped, '/sim/tcp_pose_true', STATE_QOS)
         self._status_pub = self.create_publisher(String, '/sim/rsi_status', LATCHED_QOS)
-        self._cloud_pub = self.create_publisher(PointCloud2, '/scancontrol_pointcloud',
-                                                SENSOR_QOS)
         overridable = QoSOverridingOptions.with_default_policies()
+        self._cloud_pub = self.create_publisher(PointCloud2, '/scancontrol_pointcloud',
+                                                SENSOR_QOS, qos_overriding_options=overridable)
         self._image_pub = self.create_publisher(Image, '/camera/image_raw', IMAGE_QOS,
                                                 qos_overriding_options=overridable)
         self._info_pub = self.create_publisher(CameraInfo, '/camera/camera_info', IMAGE_QOS,
