@@ -11,7 +11,8 @@ laser_profiler. On joint 1 of the paper's scene this process then runs what
 a job does between two re-scans:
 
 * weld: the planned root pass (the planner on the true groove, the paper's
-  procedure), arc on, weaving along ``--weld-mm`` of the seam: sim_cell's
+  procedure) as the sequencer welds it, one move with the arc on (switched in
+  the RSI datagrams), weaving along ``--weld-mm`` of the seam: sim_cell's
   welder deposits metal every ``welder.deposit_every_n_cycles`` RSI cycles at
   the controller's true TCP;
 * scan: the measuring scan of the whole joint (sim_cell's profiler takes 25
@@ -156,7 +157,6 @@ def main() -> None:
     from weld_interfaces.action import MoveLinear, ScanSeam
     from std_srvs.srv import SetBool
 
-    from weld_interfaces.srv import SetArc
     from weld_laser.laser_profiler_node import DEFAULT_TCP_IN_SEAM, laser_lead_mm
     from weld_sim.calibration import CellCalibration
     from weld_scheduler.planner import plan_schedule
@@ -189,29 +189,26 @@ def main() -> None:
     threading.Thread(target=executor.spin, daemon=True).start()
     move = ThreadSafeActionClient(node, MoveLinear, '/rsi/move_linear')
     scan = ThreadSafeActionClient(node, ScanSeam, '/laser/scan_seam')
-    arc = node.create_client(SetArc, '/welder/set_arc')
     transfer = node.create_client(SetBool, '/scancontrol/profile_transfer')
 
-    def move_to(target: Pose, speed_mm_s: float, weave_mm: float = 0.0, weave_hz: float = 0.0):
+    def move_to(target: Pose, speed_mm_s: float, weave_mm: float = 0.0, weave_hz: float = 0.0,
+                arc=None) -> str:
         goal = MoveLinear.Goal(target=pose_to_stamped(target, 'base', node.get_clock().now().to_msg()),
                                speed=speed_mm_s * 1e-3, acceleration=0.5,
                                weave_width=weave_mm * 1e-3,
                                weave_frequency=weave_hz if weave_mm > 0 else 0.0,
                                weave_pattern='sine' if weave_mm > 0 else '')
+        if arc is not None:
+            goal.arc_on = True
+            goal.wire_feed_speed = arc.wire_feed_mm_s * 1e-3
+            goal.current, goal.voltage = arc.current_a, arc.voltage_v
         axis = seam.rotation[:, 0]
         goal.weave_axis.x, goal.weave_axis.y, goal.weave_axis.z = (float(v) for v in axis)
         result = _wait(_wait(move.send_goal_async(goal), 30).get_result_async(), 1800).result
         if not result.success:
             raise RuntimeError(f'move failed: {result.message}')
-
-    def set_arc(on: bool) -> str:
-        request = SetArc.Request(arc_on=on, wire_feed_speed=root.wire_feed_mm_s * 1e-3 if on else 0.0,
-                                 current=root.current_a if on else 0.0,
-                                 voltage=root.voltage_v if on else 0.0)
-        response = _wait(arc.call_async(request), 30)
-        if not response.success:
-            raise RuntimeError(f'arc: {response.message}')
-        return response.message
+        return (f'arc on {root.wire_feed_mm_s:.1f} mm/s, {root.current_a:.0f} A, '
+                f'{root.voltage_v:.1f} V' if arc is not None else '')
 
     phases: dict[str, dict] = {}
     wall_total = time.monotonic()
@@ -224,15 +221,13 @@ def main() -> None:
             with supervisor:
                 supervisor.wait_until_ready(
                     topics=['/clock', '/rsi/tcp_pose', '/scancontrol_pointcloud'],
-                    services=['/welder/set_arc', '/scancontrol/profile_transfer'],
+                    services=['/scancontrol/profile_transfer'],
                     actions=['/rsi/move_linear'] + ([] if args.cell_only
                                                     else ['/laser/scan_seam']),
                     timeout_s=180)
                 assert move.wait_for_server(timeout_sec=30)
                 assert args.cell_only or scan.wait_for_server(timeout_sec=30)
-                # a request sent before the client matched the server is lost (it did
-                # once: set_arc unanswered for 30 s)
-                assert arc.wait_for_service(timeout_sec=30)
+                # a request sent before the client matched the server is lost
                 assert transfer.wait_for_service(timeout_sec=30)
                 pids = dict(supervisor.pids)
                 for child in children(pids['rsi_bridge']):
@@ -255,10 +250,8 @@ def main() -> None:
                     phases[name] = row
 
                 move_to(start, 20.0)
-                arc_message = set_arc(True)
-                phase('weld', lambda: (move_to(end, root.travel_speed_mm_s, root.weave_width_mm,
-                                               root.weave_frequency_hz), arc_message)[1])
-                set_arc(False)
+                phase('weld', lambda: move_to(end, root.travel_speed_mm_s, root.weave_width_mm,
+                                              root.weave_frequency_hz, arc=root))
                 move_to(above(end, seam, 30.0), 20.0)
                 scan_frame = seam @ Pose(np.array([0.0, -20.0, 0.0]))
 

@@ -196,23 +196,22 @@ def test_expected_rates_follow_the_node_parameters():
     assert expected['/rsi/tcp_pose'].rate_hz == pytest.approx(25.0)      # 4 ms x 10
     assert expected['/clock'].rate_hz == pytest.approx(10.0)             # 4 ms x 25
     assert expected['/sim/tcp_pose_true'].rate_hz == pytest.approx(25.0)  # 4 ms x 10
-    assert expected['/welder/state'].rate_hz == pytest.approx(10.0)      # 4 ms x 25 (default)
+    assert expected['/rsi/welder_io'].rate_hz == pytest.approx(25.0)     # 4 ms x 10
+    assert expected['/welder/state'].kind == dr.ON_DEMAND                 # with each I/O
+    assert expected['/welder/state'].node == '/welder_io'
     assert expected['/scancontrol_pointcloud'].kind == dr.ON_DEMAND       # transfer off
     assert expected['/camera/image_raw'].kind == dr.ON_DEMAND             # triggered (rate 0)
     assert expected['/camera/camera_info'].kind == dr.ON_DEMAND
     assert expected['/sim/ground_truth'].kind == dr.LATCHED
     assert expected['/sim/deposits'].kind == dr.LATCHED
-    assert {e.node for e in expected.values() if e.topic.startswith(('/sim/', '/camera/',
-                                                                     '/welder/'))} \
+    assert {e.node for e in expected.values() if e.topic.startswith(('/sim/', '/camera/'))} \
         == {'/sim_cell'}
     # the parameters sim_cell really runs with (its defaults) where the description is silent
     bare = dict(params['sim_cell'])
-    for name in ('pose_every_n_cycles', 'welder.state_every_n_cycles'):
-        bare.pop(name, None)
+    bare.pop('pose_every_n_cycles', None)
     bare['camera.rate_hz'] = 5.0
     bare_expected = {e.topic: e for e in dr.expected_topics(graph, {**params, 'sim_cell': bare})}
     assert bare_expected['/sim/tcp_pose_true'].rate_hz == pytest.approx(25.0)   # default 10
-    assert bare_expected['/welder/state'].rate_hz == pytest.approx(10.0)        # default 25
     assert bare_expected['/camera/image_raw'].rate_hz == 5.0
     assert 'camera.rate_hz = 5' in bare_expected['/camera/image_raw'].why
     params['sim_cell']['profiler.transfer_on_start'] = True

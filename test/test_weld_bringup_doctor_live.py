@@ -24,6 +24,7 @@ from conftest import child_env
 
 REPO = Path(__file__).resolve().parents[1]
 RSI = REPO / 'config' / 'rsi' / 'sim' / 'RSI_EthernetConfig_relative.xml'
+WELDER_IO = REPO / 'config' / 'cell' / 'welder_io.yaml'
 
 GRAPH = """
 graph: doctor_live
@@ -36,7 +37,8 @@ nodes:
                  rsi_config: {rsi}, profiler.transfer_on_start: false}}
   - name: rsi_bridge
     executable: rsi_bridge
-    parameters: {{port: {port}, pose_publish_every_n: 5, rsi_config: {rsi}}}
+    parameters: {{port: {port}, pose_publish_every_n: 5, rsi_config: {rsi},
+                 welder_io_file: {welder}}}
   - name: talker
     executable: talker
     parameters: {{rate_hz: 20.0}}
@@ -91,7 +93,7 @@ def _doctor(path: Path, capsys, *extra: str) -> tuple[int, dict]:
 def test_doctor_passes_on_a_live_graph_and_names_a_missing_node(tmp_path, capsys):
     path = tmp_path / 'graphs' / 'doctor_live.yaml'
     path.parent.mkdir()
-    path.write_text(GRAPH.format(port=free_udp_port(), rsi=RSI))
+    path.write_text(GRAPH.format(port=free_udp_port(), rsi=RSI, welder=WELDER_IO))
     # The PC side first, as on a cell: a controller whose first 100 datagrams go
     # unanswered stops RSI (KSS29002), and the bridge takes seconds to start here.
     pc_side = Supervisor(path, log_dir=tmp_path / 'logs', output=None, env=child_env(),
@@ -106,13 +108,13 @@ def test_doctor_passes_on_a_live_graph_and_names_a_missing_node(tmp_path, capsys
             code, checks = _doctor(path, capsys)
             assert code == 0, json.dumps(checks, indent=1)
             for name in ('/sim_cell', '/rsi_bridge', '/talker', '/clock', '/sim/tcp_pose_true',
-                         '/rsi/tcp_pose', '/rsi/state', '/chatter', '/welder/state',
+                         '/rsi/tcp_pose', '/rsi/state', '/chatter', '/rsi/welder_io',
                          '/sim/ground_truth', '/sim/deposits', '/scancontrol_pointcloud',
                          '/camera/image_raw', '/camera/camera_info'):
                 assert checks[name]['status'] == 'ok', checks[name]
-            # sim_cell's live parameters: welder state every 25 cycles of 4 ms, the
-            # camera triggered only, the profiles only during a transfer
-            assert '(10 expected)' in checks['/welder/state']['detail']
+            # the live parameters: the welder's I/O with the bridge's state every 5
+            # cycles of 4 ms, the camera triggered only, the profiles only during a transfer
+            assert '(50 expected)' in checks['/rsi/welder_io']['detail']
             assert 'on demand (sim_cell: camera.rate_hz = 0' in checks['/camera/image_raw']['detail']
             assert 'profiler.transfer_on_start = False' in \
                 checks['/scancontrol_pointcloud']['detail']
@@ -138,7 +140,6 @@ def test_doctor_passes_on_a_live_graph_and_names_a_missing_node(tmp_path, capsys
             assert pose['detail'].startswith(('silent', 'graph time not advancing')), pose
             assert checks['/sim/tcp_pose_true']['detail'] == 'no publisher'
             assert checks['/clock']['detail'] == 'no publisher'
-            assert checks['/welder/state']['detail'] == 'no publisher'
             assert checks['RSI link']['status'] == 'fail'
             assert 'not connected' in checks['RSI link']['detail']
             # /chatter runs on graph time, which stopped with /clock: its verdict is not the point

@@ -230,3 +230,39 @@ def test_loop_process_sends_stop_and_exits_when_its_parent_dies(parent):
         assert len(robot.replies) == count                     # and then silence
     finally:
         robot.close()
+
+
+def test_every_state_reaches_a_node_that_stalls_in_order():
+    # a node busy for 1.5 s (its link's reader stalled; the socket holds less than a
+    # second of states): the states of every window since are delivered late and in
+    # order, none left out (a pose left out would change what a scan interpolates)
+    from weld_rsi_bridge.loop_process import RsiLoopProcess
+    from weld_rsi_bridge.safety import SafetyLimits
+
+    seen: list[int] = []
+    stall = threading.Event()
+
+    def on_state(link):
+        if link.windowed:
+            seen.append(link.snapshot.ipoc)
+        if stall.is_set():
+            stall.clear()
+            time.sleep(1.5)
+
+    loop = RsiLoopProcess(config('relative'), 'relative', 0.004, SafetyLimits(),
+                          bind_ip='127.0.0.1', port=0, robot_ip='127.0.0.1', ros_timeout_s=0.0,
+                          state_every=1, on_state=on_state)
+    robot = Robot(loop.port)
+    try:
+        robot.wait_for_replies(50)
+        stall.set()
+        robot.wait_for_replies(len(robot.replies) + 600)     # 2.4 s more of cycles
+        time.sleep(0.2)
+        answered = [reply.ipoc for _, reply in robot.replies]
+        window = [ipoc for ipoc in seen if answered[10] <= ipoc <= answered[-20]]
+        # one state per answered cycle (state_every 1), in order, none dropped
+        assert window == [ipoc for ipoc in answered if answered[10] <= ipoc <= answered[-20]]
+        assert loop.dropped_states == 0
+    finally:
+        robot.close()
+        loop.shutdown(send_stop=False)

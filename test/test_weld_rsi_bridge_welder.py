@@ -327,3 +327,32 @@ def test_a_cancelled_weld_takes_the_arc_off_at_once_and_stops_on_a_ramp(channels
     # the arc went off while the ramp was still moving the torch (0.4 mm at 500 mm/s^2)
     assert off < moved[-1]
     assert not any(entry[1].arc_on for entry in log[off:])
+
+
+def test_during_a_weld_only_all_off_is_taken_and_it_stops_the_pass(channels):
+    power = PowerSource(channels, strike_cycles=2)
+    with WeldingCell(channels, power, fast=False) as cell:
+        handle = cell.controller.plan_move(kuka_abc_to_matrix(0.0, 90.0, 0.0),
+                                           np.array([350.0, 300.0, 150.0]), 20.0, 500.0)
+        handle.arc = ARC
+        cell.controller.submit(('move', handle))
+        deadline = time.monotonic() + 10.0
+        while handle.progress < 0.1 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        # the snapshot reports the outputs of the last reply and the inputs read
+        snapshot = cell.controller.snapshot
+        assert snapshot.welder_outputs == ARC and snapshot.welder_inputs.arc_established
+        # anything but all off is ignored while the move owns the outputs
+        cell.controller.submit(('welder', WelderOutputs(touch_sense=True)))
+        time.sleep(0.05)
+        assert not handle.done.is_set() and power.log[-1][1] == ARC
+        cell.controller.submit(('welder', WelderOutputs()))
+        assert handle.done.wait(10.0)
+        time.sleep(0.05)
+        log = power.log
+    assert not handle.success
+    assert handle.message.startswith('arc switched off by command after ')
+    assert handle.message.endswith(' mm of the pass: motion stopped')
+    assert log[-1][1] == WelderOutputs()
+    # stopped on a ramp, far short of the target
+    assert log[-1][2][1] < 290.0

@@ -4,8 +4,9 @@ A tiny PC client answers every ``<Rob>`` datagram of the simulated controller
 with a zero-correction ``<Sen>`` echoing its IPOC (the TCP rests where RSI
 started). The test checks what comes out over DDS: /clock, the scanCONTROL
 driver's PointCloud2 (only with the profile transfer on, stamped on the
-profile period), a triggered image with its CameraInfo, the welder's services,
-the latched ground truth; that a reply the PC holds back holds sim time
+profile period), a triggered image with its CameraInfo, the welder on the
+datagrams' I/O (the PC's reply switches it, the robot's datagram reports it), the
+latched ground truth; that a reply the PC holds back holds sim time
 instead of counting late; and the regression of the old four-node design: a
 torch resting with the arc on deposits for the sim time that passes at
 ``rest_real_time_factor`` (1: wall pace), not for the wall latency times the
@@ -33,9 +34,9 @@ from std_srvs.srv import SetBool, Trigger
 from conftest import REPO_ROOT, stop_spinning, wait_for
 from weld_core.conversions import pointcloud2_to_profile, stamp_to_seconds
 from weld_core.frames import Pose
-from weld_core.qos import CLOCK_QOS, IMAGE_QOS, LATCHED_QOS, SENSOR_QOS, STATE_QOS
-from weld_interfaces.msg import WelderState
-from weld_interfaces.srv import SetArc
+from weld_core.qos import CLOCK_QOS, IMAGE_QOS, LATCHED_QOS, SENSOR_QOS
+from weld_rsi_bridge.protocol import parse_datagram
+from weld_rsi_bridge.welder_channels import WelderInputs, WelderOutputs, load_welder_channels
 from weld_sim.calibration import config_dir, load_cell
 from weld_sim.scene import load_scene
 from weld_sim.sim_cell_node import SimCellNode
@@ -46,21 +47,26 @@ pytestmark = pytest.mark.slow
 SCENE = REPO_ROOT / 'config' / 'scenes' / 'short_joint.yaml'
 CYCLE_S = 0.004
 WIRE_FEED_M_S = 0.07663                  # the paper's wire feed, m/s
+ARC = WelderOutputs(arc_on=True, gas=True, wire_feed_m_min=WIRE_FEED_M_S * 60.0,
+                    current_a=144.0, voltage_v=21.9)
+CHANNELS = load_welder_channels(REPO_ROOT / 'config' / 'cell' / 'welder_io.yaml')
 _IPOC = re.compile(rb'<IPOC>(\d+)</IPOC>')
 
 
-def sen(ipoc: int, x=0.0, y=0.0, z=0.0, a=0.0, b=0.0, c=0.0, stop=0) -> bytes:
-    """The PC's reply in the layout of RSI_EthernetConfig_relative.xml."""
-    return (f'<Sen Type="ImFree"><RKorr X="{x:.6f}" Y="{y:.6f}" Z="{z:.6f}" A="{a:.6f}" '
-            f'B="{b:.6f}" C="{c:.6f}"/><DiO>0</DiO><Stop>{stop}</Stop><IPOC>{ipoc}</IPOC></Sen>'
-            ).encode()
+def sen(ipoc: int, outputs: WelderOutputs = WelderOutputs(), stop=0) -> bytes:
+    """The PC's zero-correction reply in the layout of RSI_EthernetConfig_relative.xml."""
+    values = CHANNELS.encode_outputs(outputs, {'DiO': 0})
+    return (f'<Sen Type="ImFree"><RKorr X="0.0" Y="0.0" Z="0.0" A="0.0" B="0.0" C="0.0"/>'
+            f'<DiO>{values["DiO"]}</DiO><Stop>{stop}</Stop><Weld WFS="{values["Weld.WFS"]}" '
+            f'I="{values["Weld.I"]}" U="{values["Weld.U"]}"/><IPOC>{ipoc}</IPOC></Sen>').encode()
 
 
 class PcClient:
     """Answers each <Rob> datagram at once with a zero correction (on a thread of its own).
 
     ``hold(seconds)`` leaves the datagrams of the next ``seconds`` of wall time
-    unanswered (a PC busy for a while).
+    unanswered (a PC busy for a while). ``outputs`` are the welder's outputs its
+    replies carry; ``inputs`` logs (IPOC, welder inputs) of every datagram.
     """
 
     def __init__(self) -> None:
@@ -71,6 +77,8 @@ class PcClient:
         self.received = 0
         self.answered = 0
         self.ipocs_in_hold: list[int] = []     # the datagrams left unanswered
+        self.outputs = WelderOutputs()
+        self.inputs: list[tuple[int, WelderInputs]] = []
         self._silent_until = 0.0
         self._running = True
         self._thread = threading.Thread(target=self._run, name='pc_client', daemon=True)
@@ -93,14 +101,26 @@ class PcClient:
                 continue
             self.received += 1
             ipoc = int(m.group(1))
+            self.inputs.append((ipoc, CHANNELS.decode_inputs(parse_datagram(data).values)))
             if time.monotonic() < self._silent_until:
                 self.ipocs_in_hold.append(ipoc)
                 continue
             try:
-                self.socket.sendto(sen(ipoc), address)
+                self.socket.sendto(sen(ipoc, self.outputs), address)
                 self.answered += 1
             except OSError:
                 pass
+
+    def switch(self, outputs: WelderOutputs) -> int:
+        """Reply with ``outputs`` from now on; returns an IPOC from which on they apply."""
+        last = self.inputs[-1][0] if self.inputs else 0
+        self.outputs = outputs
+        return last + 2 * 4         # a reply to the latest may have gone out already
+
+    def inputs_from(self, ipoc: int, timeout_s: float = 30.0) -> WelderInputs:
+        """The welder's inputs of the first datagram at or after IPOC ``ipoc``."""
+        assert wait_for(lambda: self.inputs and self.inputs[-1][0] >= ipoc, timeout_s)
+        return next(inputs for at, inputs in list(self.inputs) if at >= ipoc)
 
     def close(self) -> None:
         self._running = False
@@ -126,18 +146,16 @@ class Cell:
             self.node = SimCellNode(context=context, parameter_overrides=[
                 Parameter(k, value=v) for k, v in overrides.items()])
             self.probe = Node('probe', context=context)
-            self.got = {'clock': [], 'cloud': [], 'image': [], 'info': [], 'state': [],
-                        'truth': [], 'status': []}
+            self.got = {'clock': [], 'cloud': [], 'image': [], 'info': [], 'truth': [],
+                        'status': []}
             self.lock = threading.Lock()
             self._subscribe(Clock, '/clock', 'clock', CLOCK_QOS)
             self._subscribe(PointCloud2, '/scancontrol_pointcloud', 'cloud', SENSOR_QOS)
             self._subscribe(Image, '/camera/image_raw', 'image', IMAGE_QOS)
             self._subscribe(CameraInfo, '/camera/camera_info', 'info', IMAGE_QOS)
-            self._subscribe(WelderState, '/welder/state', 'state', STATE_QOS)
             self._subscribe(String, '/sim/ground_truth', 'truth', LATCHED_QOS)
             self._subscribe(String, '/sim/rsi_status', 'status', LATCHED_QOS)
-            self.arc = self.probe.create_client(SetArc, '/welder/set_arc')
-            self.touch = self.probe.create_client(SetBool, '/welder/touch_sensing')
+            self.drop_arc = self.probe.create_client(Trigger, '/sim/drop_arc')
             self.transfer = self.probe.create_client(SetBool, '/scancontrol/profile_transfer')
             self.trigger = self.probe.create_client(Trigger, '/camera/trigger')
             # each node on an executor and thread of its own, as each runs in a process
@@ -312,23 +330,20 @@ def test_clock_profiles_camera_welder_services_and_ground_truth(high_cell):
     nominal = load_cell(REPO_ROOT / 'config' / 'cell')
     np.testing.assert_allclose(np.array(info.k).reshape(3, 3), nominal.camera.camera_matrix)
 
-    # the arc: refused 60 mm above the work, and the message says why
-    response = cell.call(cell.arc, SetArc.Request(arc_on=True, wire_feed_speed=WIRE_FEED_M_S,
-                                                  current=144.0, voltage=21.9))
-    assert not response.success
-    assert 'arc refused' in response.message and 'above the work' in response.message, \
-        response.message
-    response = cell.call(cell.arc, SetArc.Request(arc_on=True, wire_feed_speed=WIRE_FEED_M_S,
-                                                  current=900.0, voltage=21.9))
-    assert not response.success and 'current' in response.message
-
-    # touch sensing answers (the wire hangs in the air), and the state says so
-    response = cell.call(cell.touch, SetBool.Request(data=True))
-    assert response.success and response.message == 'touch sensing on: not touching'
-    assert wait_for(lambda: cell.messages('state') and not cell.messages('state')[-1].touching
-                    and not cell.messages('state')[-1].arc_on, 30.0)
-    response = cell.call(cell.touch, SetBool.Request(data=False))
-    assert response.success and response.message == 'touch sensing off'
+    # the arc-on output 60 mm above the work strikes nothing: the datagrams go on
+    # reporting no arc, the power source ready
+    applied = cell.pc.switch(ARC)
+    cell.wait_sim_time(0.2)
+    inputs = cell.pc.inputs_from(applied)
+    assert not inputs.arc_established and inputs.process_ready
+    assert cell.pc.inputs[-1][1] == inputs and world.status().arc is None
+    # the touch-sense output: the wire hangs in the air, the touch input stays off
+    applied = cell.pc.switch(WelderOutputs(touch_sense=True))
+    cell.wait_sim_time(0.2)
+    assert not cell.pc.inputs_from(applied).wire_touch and world.status().touch_sensing
+    cell.pc.switch(WelderOutputs())
+    response = cell.call(cell.drop_arc, Trigger.Request())
+    assert not response.success and response.message == 'no arc burns'
 
 
 def test_a_reply_held_back_holds_sim_time_instead_of_counting_late(high_cell):
@@ -398,16 +413,20 @@ def test_a_resting_torch_with_the_arc_on_deposits_for_sim_time_at_wall_pace(ros_
         assert wait_for(lambda: cell.truth() is not None, 30.0)
         assert cell.truth()['fill'][0]['deposited_area_mm2_mean'] == 0.0
 
-        request = SetArc.Request(arc_on=True, wire_feed_speed=WIRE_FEED_M_S, current=144.0,
-                                 voltage=21.9)
+        # the PC's reply switches the arc on; the datagrams report it established
         wall_on = time.monotonic()
-        response = cell.call(cell.arc, request)
-        assert response.success, response.message
+        applied = cell.pc.switch(ARC)
+        assert wait_for(lambda: cell.pc.inputs[-1][1].arc_established, 30.0)
         time.sleep(1.0)                           # the arc burns, the torch rests
-        response = cell.call(cell.arc, SetArc.Request(arc_on=False))
+        # an injected fault puts it out; the arc-on output alone does not strike again
+        response = cell.call(cell.drop_arc, Trigger.Request())
         wall_off = time.monotonic()
-        assert response.success, response.message
+        assert response.success and response.message == 'arc dropped'
         burned_wall_s = wall_off - wall_on        # the wall time the arc burned at most
+        assert wait_for(lambda: not cell.pc.inputs[-1][1].arc_established, 30.0)
+        cell.wait_sim_time(0.1)
+        assert not cell.pc.inputs[-1][1].arc_established
+        cell.pc.switch(WelderOutputs())
 
         # the deposits after arc off
         assert wait_for(lambda: cell.truth()['fill'][0]['deposited_area_mm2_mean'] > 0.0, 30.0)
@@ -418,14 +437,13 @@ def test_a_resting_torch_with_the_arc_on_deposits_for_sim_time_at_wall_pace(ros_
         world = cell.node._world
         spec = world.welder.spec
         rate = spec.wire_area_mm2 * WIRE_FEED_M_S * 1000.0 * spec.deposition_coefficient
-        # the sim time the arc burned, from the welder's state (stamped with the cycle)
-        assert wait_for(lambda: any(not m.arc_on for m in cell.messages('state')
-                                    if any(s.arc_on for s in cell.messages('state'))), 30.0)
-        states = cell.messages('state')
-        on_s = min(stamp_to_seconds(m.header.stamp) for m in states if m.arc_on)
-        off_s = min(stamp_to_seconds(m.header.stamp) for m in states
-                    if not m.arc_on and stamp_to_seconds(m.header.stamp) > on_s)
-        burned_sim_s = off_s - on_s
+        # the sim time the arc burned, from the datagrams' arc-established input (in fast
+        # mode the IPOC is the sim time in ms)
+        log = [(at, inputs.arc_established) for at, inputs in list(cell.pc.inputs)
+               if at >= applied]
+        on_ms = next(at for at, established in log if established)
+        off_ms = next(at for at, established in log if at > on_ms and not established)
+        burned_sim_s = (off_ms - on_ms) / 1000.0
         # the deposit is the wire melted over that sim time (the cycles that ran)
         assert volume == pytest.approx(rate * burned_sim_s, rel=0.05, abs=rate * 5 * CYCLE_S)
         # and that sim time passed at rest pace, not at 6 x the wall clock: at most

@@ -1,28 +1,34 @@
 """CellWorld, the simulated cell's one world (pure, no rclpy).
 
 The world is stepped as the simulated controller's RSI thread steps it: one
-``cycle()`` per RSI cycle with the cycle's sim time and the true TCP. Checked:
-profiles only while the transfer is on, at multiples of the profile period
-from the latest motion start and keyed by their place in that sequence (not by
-the order or number of other calls), on the true surfaces; the same motion
-giving the same profiles and bead after rests of any length; arc-on refusals; the deposited volume as the integral of the wire
-feed over the cycles' sim time (moving and resting torch, the remainder at arc
-off); the arc breaking away from the work; the touch input switching in the
-cycle the wire meets the plate; software triggers; the settings' validation.
+``cycle()`` per RSI cycle with the cycle's sim time, the true TCP and the
+welder's outputs of the reply the controller applied last (the welder is
+driven only through them, as on a real cell). Checked: profiles only while
+the transfer is on, at multiples of the profile period from the latest motion
+start and keyed by their place in that sequence (not by the order or number of
+other calls), on the true surfaces; the same motion giving the same profiles
+and bead after rests of any length; arc-on output refusals (reported in the
+cycle's messages, no arc); the deposited volume as the integral of the wire
+feed over the cycles' sim time (moving and resting torch, the remainder at the
+arc-on output's falling edge); every arc stop publishing the deposits from its
+cycle; the arc breaking away from the work; an injected arc drop; the
+wire-touch input switching in the cycle the wire meets the plate; software
+triggers; the settings' validation.
 """
 
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
 
 from conftest import REPO_ROOT
 from weld_core.frames import Pose, homogeneous
+from weld_rsi_bridge.welder_channels import WelderOutputs
 from weld_sim.calibration import config_dir, load_cell
 from weld_sim.cell_world import ArcSettings, CellSettings, CellWorld, sample_rng
-from weld_sim.errors import ArcRefusedError
 from weld_sim.profiler_model import ProfilerSpec
 from weld_sim.scene import load_scene
 from weld_sim.welder_model import bead_area_mm2
@@ -33,6 +39,17 @@ CYCLE_S = 0.004
 T0 = 1.0                      # sim time of the first cycle, s (sim_cell's sim_start_time_s)
 ARC = ArcSettings(wire_feed_mm_s=76.63, current_a=144.0, voltage_v=21.9)
 NOISE_FREE = ProfilerSpec(depth_noise_mm=0.0, dropout_probability=0.0, outlier_probability=0.0)
+
+
+def arc_outputs(arc: ArcSettings, touch_sense: bool = False) -> WelderOutputs:
+    """The outputs that strike (rising edge) or hold an arc with these settings (gas on)."""
+    return WelderOutputs(arc_on=True, gas=True, touch_sense=touch_sense,
+                         wire_feed_m_min=arc.wire_feed_mm_s * 0.06,
+                         current_a=arc.current_a, voltage_v=arc.voltage_v)
+
+
+ARC_ON = arc_outputs(ARC)
+ARC_OFF = WelderOutputs()             # every output off: the falling edge stops the arc
 
 # The torch pointing down in {S} (tool X = -Z of {S}, the wire), travelling along
 # the seam (tool Z = +Y of {S}, the laser line 30 mm ahead, across the groove).
@@ -76,13 +93,14 @@ class Driver:
         # rounded, so that worlds of different cycles meet at bit-identical instants
         return round(self.t0 + self.k * self.world.settings.cycle_s, 9)
 
-    def step(self, pose: Pose):
+    def step(self, pose: Pose, outputs: WelderOutputs | None = None):
+        """One cycle at ``pose`` with the welder's outputs (None: unchanged); (t, events)."""
         t = self.next_time_s
         self.k += 1
         moving = self.last_pose is None or not np.array_equal(pose.to_matrix(),
                                                               self.last_pose.to_matrix())
         self.last_pose = pose
-        return t, self.world.cycle(t, pose.rotation, pose.position_mm, moving)
+        return t, self.world.cycle(t, pose.rotation, pose.position_mm, moving, outputs)
 
 
 def make_world(scene, truth, seed: int = 7, **settings) -> CellWorld:
@@ -110,15 +128,16 @@ def _weld_and_scan_after_rest(scene, truth, joint, rest_cycles: int):
     start = tcp_at(joint, 0.0, 20.0, 3.0)
     drive.step(start)
     world.set_transfer(True)
-    world.arc_on(ARC)
-    for _ in range(rest_cycles):                 # the graph's latency before the pass moves
-        drive.step(start)
+    for i in range(rest_cycles):                 # the graph's latency before the pass moves
+        drive.step(start, ARC_ON if i == 0 else None)       # struck in the first, burning
     samples = []
     for k in range(1, 301):                      # 6 mm/s along the seam for 1.2 s
         t, events = drive.step(tcp_at(joint, 0.0, 20.0 + 6.0 * CYCLE_S * k, 3.0))
         if events is not None and events.profile is not None:
             samples.append((round(t - drive.t0, 9), events.profile.profile))
-    world.arc_off()
+    # arc off where the pass ended: the metal since the last deposit step goes in there
+    _, events = drive.step(drive.last_pose, ARC_OFF)
+    assert events.deposits_changed and world.status().arc is None
     return world, samples
 
 
@@ -221,9 +240,8 @@ def test_profile_noise_is_keyed_by_the_sample_not_by_the_order_of_calls(scene, t
     def profiles(world, drive, n_cycles, extra=None):
         got = {}
         for i in range(n_cycles):
-            if extra is not None:
-                extra(world, i)
-            t, events = drive.step(pose_at(drive.next_time_s))
+            outputs = extra(world, i) if extra is not None else None
+            t, events = drive.step(pose_at(drive.next_time_s), outputs)
             if events is not None and events.profile is not None:
                 got[round(t, 6)] = events.profile.profile
         return got
@@ -233,17 +251,19 @@ def test_profile_noise_is_keyed_by_the_sample_not_by_the_order_of_calls(scene, t
     got_a = profiles(a, Driver(a), 300)
 
     # another world: 12 ms cycles, the transfer switched on late, triggers, status
-    # queries and touch sensing in between: other calls, another number of them
+    # queries and touch-sense outputs in between: other calls, another number of them
     b = make_world(scene, truth, seed=11, cycle_s=0.012)
     drive_b = Driver(b)
     profiles(b, drive_b, 13)
 
     def noise(world, i):
+        """Other calls before cycle i; the outputs that cycle then carries."""
         if i % 3 == 0:
             world.request_frame()
         world.status()
         if i % 7 == 0:
-            world.set_touch_sensing(i % 2 == 0)
+            return WelderOutputs(touch_sense=i % 2 == 0)
+        return None
     b.set_transfer(True)
     got_b = profiles(b, drive_b, 90, noise)
 
@@ -291,12 +311,13 @@ def test_profile_points_lie_on_the_true_surfaces_and_the_deposits(scene, truth, 
     assert np.ptp(local[:, 0]) > joint.groove.top_width_mm()
     assert np.allclose(local[:, 1], 40.0 + 30.0, atol=1e-6)
 
-    # weld 40 mm at 5 mm/s, then look at the bead
+    # weld 40 mm at 5 mm/s (struck in the first cycle of the pass), then look at the bead
     world.set_transfer(False)
-    world.arc_on(ARC)
     for k in range(int(40.0 / 5.0 / CYCLE_S)):
-        drive.step(tcp_at(joint, 0.0, 40.0 + 5.0 * CYCLE_S * (k + 1), 3.0))
-    world.arc_off()
+        drive.step(tcp_at(joint, 0.0, 40.0 + 5.0 * CYCLE_S * (k + 1), 3.0),
+                   ARC_ON if k == 0 else None)
+    drive.step(drive.last_pose, ARC_OFF)                   # off at the pass's end
+    assert world.status().arc is None
     back = tcp_at(joint, 0.0, 20.0, 3.0)                  # the laser on the bead (y 50)
     drive.step(back)
     world.set_transfer(True)
@@ -329,32 +350,61 @@ def test_noisy_profile_points_lie_on_the_surfaces_within_the_noise(scene, truth,
 # --- welder: arc on -----------------------------------------------------------------
 
 
-def test_arc_on_is_refused_before_any_cycle_and_away_from_the_work(scene, truth, joint):
+def test_arc_on_output_is_refused_away_from_the_work_and_out_of_range(scene, truth, joint):
+    # a refusal does not raise: the cycle's messages say why, and no arc burns
     world = make_world(scene, truth)
-    with pytest.raises(ArcRefusedError, match='no RSI cycle yet'):
-        world.arc_on(ARC)
     assert world.status().arc is None
     drive = Driver(world)
-    drive.step(tcp_at(joint, 0.0, 60.0, 40.0))            # the wire tip ~40 mm above
-    with pytest.raises(ArcRefusedError, match=r'wire tip is \d+\.\d mm above the work'):
-        world.arc_on(ARC)
-    drive.step(tcp_at(joint, 0.0, 60.0, 3.0))
-    with pytest.raises(ArcRefusedError, match='wire feed speed 5000'):
-        world.arc_on(ArcSettings(5000.0, 144.0, 21.9))
-    assert world.status().arc is None
-    assert world.arc_on(ARC) == joint.sequence
-    assert world.status().arc == ARC
-    assert world.arc_off() is True
-    assert world.arc_off() is False                       # it did not burn
+    # the very first cycle carries the rising edge, the wire tip ~40 mm above
+    _, events = drive.step(tcp_at(joint, 0.0, 60.0, 40.0), ARC_ON)
+    assert len(events.messages) == 1
+    assert re.fullmatch(r'arc on output: the wire tip is \d+\.\d mm above the work.*',
+                        events.messages[0]), events.messages
+    assert not events.deposits_changed
+    assert world.status().arc is None and not world.inputs.arc_established
+    # the output held on at the work strikes nothing: only a rising edge strikes
+    near = tcp_at(joint, 0.0, 60.0, 3.0)
+    _, events = drive.step(near, ARC_ON)
+    assert events is None or not events.messages
+    assert world.status().arc is None and not world.inputs.arc_established
+    _, events = drive.step(near, ARC_OFF)
+    assert events is None or not (events.deposits_changed or events.messages)  # it did not burn
+    # a set-point out of range
+    _, events = drive.step(near, arc_outputs(ArcSettings(5000.0, 144.0, 21.9)))
+    assert len(events.messages) == 1
+    assert events.messages[0].startswith('arc on output: wire feed speed 5000 ')
+    assert world.status().arc is None and not world.inputs.arc_established
+    drive.step(near, ARC_OFF)
+    # at the work with good settings: it burns from that cycle, on the joint under the wire
+    _, events = drive.step(near, ARC_ON)
+    assert events is None or not events.messages
+    arc = world.status().arc
+    assert arc is not None and world.inputs.arc_established
+    assert (arc.wire_feed_mm_s, arc.current_a, arc.voltage_v) == pytest.approx(
+        (ARC.wire_feed_mm_s, ARC.current_a, ARC.voltage_v), rel=1e-12)
+    _, events = drive.step(near, ARC_OFF)
+    assert events.deposits_changed                        # it burned
+    assert world.status().arc is None and not world.inputs.arc_established
+    assert deposited_volume_mm3(world, joint) > 0.0       # in the joint under the wire
+    _, events = drive.step(near, ARC_OFF)
+    assert events is None or not events.deposits_changed
+    assert world.drop_arc('nothing burns') is False
 
 
-def test_touch_sensing_is_refused_before_any_cycle_and_stays_off(scene, truth, joint):
+def test_a_touch_sense_output_in_the_very_first_cycle_works(scene, truth, joint):
+    # the outputs come with a cycle, so there is a TCP to sense at
     world = make_world(scene, truth)
-    with pytest.raises(ArcRefusedError, match='no RSI cycle yet'):
-        world.set_touch_sensing(True)
-    assert not world.status().touch_sensing
-    # switching it off needs no TCP
-    assert not world.set_touch_sensing(False).touch_sensing
+    assert not world.status().touch_sensing and not world.inputs.wire_touch
+    drive = Driver(world)
+    plate = tcp_at(joint, -30.0, 60.0, joint.groove.thickness_mm - 0.5)
+    assert world.welder.touching(plate)
+    drive.step(plate, WelderOutputs(touch_sense=True))
+    status = world.status()
+    assert status.touch_sensing and status.touching and world.inputs.wire_touch
+    # switched off: dead in the next cycle
+    drive.step(plate, ARC_OFF)
+    assert not world.status().touch_sensing and not world.status().touching
+    assert not world.inputs.wire_touch
 
 
 # --- welder: deposits -------------------------------------------------------------
@@ -367,12 +417,15 @@ def test_deposited_area_along_the_seam_matches_the_bead_model(scene, truth, join
     drive = Driver(world)
     y0, length = 20.0, 60.0
     drive.step(tcp_at(joint, 0.0, y0, 3.0))
-    world.arc_on(ArcSettings(wfs_mm_s, 150.0, 22.0))
+    arc = arc_outputs(ArcSettings(wfs_mm_s, 150.0, 22.0))
     n = int(round(length / speed_mm_s / CYCLE_S))
-    for k in range(1, n + 1):
-        _, events = drive.step(tcp_at(joint, 0.0, y0 + speed_mm_s * CYCLE_S * k, 3.0))
+    for k in range(1, n + 1):                 # struck in the first cycle of the pass
+        _, events = drive.step(tcp_at(joint, 0.0, y0 + speed_mm_s * CYCLE_S * k, 3.0),
+                               arc if k == 1 else None)
         assert events is None or not events.messages
-    assert world.arc_off()
+        assert world.inputs.arc_established, k
+    _, events = drive.step(drive.last_pose, ARC_OFF)      # off where the pass ended
+    assert events.deposits_changed and not events.messages
     grid = world.welder.deposits[joint.sequence]
     # the true wire tip is 1.03 mm behind the TCP along the seam (the TCP error)
     y = np.arange(grid.area_mm2.size) * grid.dy_mm
@@ -390,52 +443,52 @@ def test_a_resting_torch_deposits_for_the_cycles_sim_time_and_arc_off_adds_the_r
     drive = Driver(world)
     pose = tcp_at(joint, 0.0, 60.0, 3.0)
     drive.step(pose)
-    world.arc_on(ARC)
     rate = melt_rate_mm3_s(world, ARC.wire_feed_mm_s)
-    for _ in range(257):                      # resting: moving=False every cycle
-        drive.step(pose)
+    for i in range(257):                      # resting: moving=False every cycle
+        drive.step(pose, ARC_ON if i == 0 else None)       # struck in the first, burning
     # 25 deposit steps of 10 cycles so far; the 7 cycles since wait for the next
     assert deposited_volume_mm3(world, joint) == pytest.approx(rate * 250 * CYCLE_S, rel=1e-9)
-    assert world.arc_off()
+    # the falling edge puts them in at the start of its cycle (which burns no more)
+    _, events = drive.step(pose, ARC_OFF)
+    assert events.deposits_changed
     assert deposited_volume_mm3(world, joint) == pytest.approx(rate * 257 * CYCLE_S, rel=1e-9)
     # sim time, not wall time: the same cycles spread over a 12 ms cycle weigh 3 times more
     slow = make_world(scene, truth, cycle_s=0.012)
     drive = Driver(slow)
     drive.step(pose)
-    slow.arc_on(ARC)
-    for _ in range(257):
-        drive.step(pose)
-    slow.arc_off()
+    for i in range(257):
+        drive.step(pose, ARC_ON if i == 0 else None)
+    drive.step(pose, ARC_OFF)
     assert deposited_volume_mm3(slow, joint) == pytest.approx(rate * 257 * 0.012, rel=1e-9)
     # all of it in the bin under the tip
     grid = slow.welder.deposits[joint.sequence]
     assert np.count_nonzero(grid.area_mm2) == 1
 
 
-def test_arc_off_leaves_publishing_the_deposits_to_its_caller(scene, truth, joint):
-    # the node's arc-off service publishes the bead; the cycle asks for it only when
-    # the arc broke (no caller)
-    world = make_world(scene, truth)
+def test_every_arc_stop_publishes_the_deposits_from_its_cycle(scene, truth, joint):
+    # no service ends a bead any more: the cycle of the falling edge asks the node to
+    # publish them, complete (the remainder in), not before and not again after
+    world = make_world(scene, truth, deposit_every_n_cycles=10)
     drive = Driver(world)
     pose = tcp_at(joint, 0.0, 60.0, 3.0)
     drive.step(pose)
-    world.arc_on(ARC)
-    for _ in range(20):
-        _, events = drive.step(pose)
+    rate = melt_rate_mm3_s(world, ARC.wire_feed_mm_s)
+    for i in range(23):
+        _, events = drive.step(pose, ARC_ON if i == 0 else None)
         assert events is None or not events.deposits_changed
-    world.arc_off()
-    _, events = drive.step(pose)
-    assert not events.deposits_changed and not events.messages
-    assert events.welder is not None and events.welder.arc is None
-    _, events = drive.step(pose)
-    assert events is None or not events.deposits_changed
+    _, events = drive.step(pose, ARC_OFF)
+    assert events.deposits_changed and not events.messages
+    assert world.status().arc is None and not world.inputs.arc_established
+    assert deposited_volume_mm3(world, joint) == pytest.approx(rate * 23 * CYCLE_S, rel=1e-9)
+    for outputs in (None, ARC_OFF, None):
+        _, events = drive.step(pose, outputs)
+        assert events is None or not events.deposits_changed
 
 
 def test_the_arc_breaks_when_the_tip_leaves_the_work(scene, truth, joint):
     world = make_world(scene, truth, arc_break_distance_mm=15.0, deposit_every_n_cycles=10)
     drive = Driver(world)
     drive.step(tcp_at(joint, 0.0, 60.0, 3.0))
-    world.arc_on(ARC)
     broke_at = beyond_at = None
     messages = []
     for k in range(1, 200):
@@ -443,7 +496,7 @@ def test_the_arc_breaks_when_the_tip_leaves_the_work(scene, truth, joint):
         distance, _ = world.welder.tip_distance_to_work_mm(pose)
         if beyond_at is None and distance > 15.0:
             beyond_at = k
-        _, events = drive.step(pose)
+        _, events = drive.step(pose, ARC_ON if k == 1 else None)   # struck in the first
         if events is not None and events.messages:
             messages.extend(events.messages)
             assert events.deposits_changed
@@ -456,58 +509,104 @@ def test_the_arc_breaks_when_the_tip_leaves_the_work(scene, truth, joint):
     assert len(messages) == 1 and messages[0].startswith('arc broke: wire tip')
     distance = float(messages[0].split('wire tip ')[1].split(' mm')[0])
     assert distance > 15.0
+    assert world.status().arc is None and not world.inputs.arc_established
+    # already out: the output's falling edge has no bead left to publish
+    _, events = drive.step(drive.last_pose, ARC_OFF)
+    assert events is None or not (events.deposits_changed or events.messages)
+    assert world.drop_arc('already out') is False
+
+
+def test_drop_arc_puts_out_a_burning_arc_until_the_next_rising_edge(scene, truth, joint):
+    # an injected fault: the arc goes out whatever the outputs say
+    world = make_world(scene, truth, deposit_every_n_cycles=10)
+    drive = Driver(world)
+    pose = tcp_at(joint, 0.0, 60.0, 3.0)
+    drive.step(pose)
+    rate = melt_rate_mm3_s(world, ARC.wire_feed_mm_s)
+    for i in range(15):
+        drive.step(pose, ARC_ON if i == 0 else None)
+    assert world.inputs.arc_established
+    assert world.drop_arc('x') is True
     assert world.status().arc is None
-    assert world.arc_off() is False                       # already out
+    # the metal since the last deposit step went in at once
+    assert deposited_volume_mm3(world, joint) == pytest.approx(rate * 15 * CYCLE_S, rel=1e-9)
+    # the next cycle reports it (the arc-on output still on)
+    _, events = drive.step(pose, ARC_ON)
+    assert events.messages == ('x',) and events.deposits_changed
+    assert not world.inputs.arc_established
+    # the arc stays out while the output stays on, set-points changed or not
+    other = arc_outputs(ArcSettings(100.0, 160.0, 23.0))
+    for outputs in (None, ARC_ON, other, None):
+        _, events = drive.step(pose, outputs)
+        assert events is None or not (events.deposits_changed or events.messages)
+        assert world.status().arc is None and not world.inputs.arc_established
+    assert deposited_volume_mm3(world, joint) == pytest.approx(rate * 15 * CYCLE_S, rel=1e-9)
+    assert world.drop_arc('y') is False                   # nothing burns
+    _, events = drive.step(pose)
+    assert events is None or not (events.deposits_changed or events.messages)
+    # the falling edge finds no arc; the next rising edge strikes again
+    _, events = drive.step(pose, ARC_OFF)
+    assert events is None or not (events.deposits_changed or events.messages)
+    _, events = drive.step(pose, ARC_ON)
+    assert events is None or not events.messages
+    assert world.status().arc is not None and world.inputs.arc_established
 
 
 # --- welder: touch input ------------------------------------------------------------
 
 
 def _lower_onto_the_plate(world, drive, joint, sensing: bool):
-    """Lower the wire onto the left plate 0.05 mm per cycle; (first touching cycle, events)."""
+    """Lower the wire onto the left plate 0.05 mm per cycle; (first touching cycle, inputs).
+
+    The touch-sense output (on with ``sensing``) comes with the cycle above the
+    plate; ``inputs`` has (cycle, wire-touch input, status touching) of each cycle.
+    """
     top = joint.groove.thickness_mm
-    drive.step(tcp_at(joint, -30.0, 60.0, top + 3.0))
-    if sensing:
-        assert not world.set_touch_sensing(True).touching
+    drive.step(tcp_at(joint, -30.0, 60.0, top + 3.0), WelderOutputs(touch_sense=sensing))
+    assert world.status().touch_sensing == sensing
+    assert not world.inputs.wire_touch and not world.status().touching
     first = None
-    reported = []
+    inputs = []
     for k in range(1, 160):
         pose = tcp_at(joint, -30.0, 60.0, top + 3.0 - 0.05 * k)
         if first is None and world.welder.touching(pose):
             first = k
-        _, events = drive.step(pose)
-        if events is not None and events.welder is not None:
-            reported.append((k, events.welder.touching))
-    return first, reported
+        drive.step(pose)
+        inputs.append((k, world.inputs.wire_touch, world.status().touching))
+    return first, inputs
 
 
 def test_touch_input_switches_in_the_cycle_the_wire_meets_the_plate(scene, truth, joint):
-    world = make_world(scene, truth, state_every_n_cycles=25)
+    world = make_world(scene, truth)
     drive = Driver(world)
-    first, reported = _lower_onto_the_plate(world, drive, joint, sensing=True)
+    first, inputs = _lower_onto_the_plate(world, drive, joint, sensing=True)
     assert first is not None
-    switched = [k for k, touching in reported if touching]
-    assert switched and switched[0] == first                # reported in that very cycle
-    assert all(not touching for k, touching in reported if k < first)
-    assert world.status().touching
-    # the arc kills the touch input, and it comes back after arc off
-    world.arc_on(ARC)
-    assert not world.status().touching
-    _, events = drive.step(drive.last_pose)
-    assert events is None or events.welder is None or not events.welder.touching
-    world.arc_off()
-    _, events = drive.step(drive.last_pose)
-    assert events.welder is not None and events.welder.touching
-    # switched off: dead at once
-    assert not world.set_touch_sensing(False).touching
+    assert all(wire == touching for _, wire, touching in inputs)
+    switched = [k for k, wire, _ in inputs if wire]
+    assert switched and switched[0] == first                # in that very cycle
+    assert all(not wire for k, wire, _ in inputs if k < first)
+    assert world.inputs.wire_touch and world.status().touching
+    # the arc kills the touch input (touch sensing held on), and it comes back after arc off
+    here = drive.last_pose
+    drive.step(here, arc_outputs(ARC, touch_sense=True))
+    assert world.inputs.arc_established
+    assert not world.inputs.wire_touch and not world.status().touching
+    drive.step(here)
+    assert not world.inputs.wire_touch and not world.status().touching
+    _, events = drive.step(here, WelderOutputs(touch_sense=True))
+    assert events.deposits_changed and not world.inputs.arc_established
+    assert world.inputs.wire_touch and world.status().touching
+    # switched off: dead in that cycle
+    drive.step(here, ARC_OFF)
+    assert not world.inputs.wire_touch and not world.status().touching
 
 
 def test_touch_input_is_never_live_with_touch_sensing_off(scene, truth, joint):
-    world = make_world(scene, truth, state_every_n_cycles=5)
+    world = make_world(scene, truth)
     drive = Driver(world)
-    first, reported = _lower_onto_the_plate(world, drive, joint, sensing=False)
+    first, inputs = _lower_onto_the_plate(world, drive, joint, sensing=False)
     assert first is not None                                  # the wire did touch
-    assert reported and not any(touching for _, touching in reported)
+    assert inputs and not any(wire or touching for _, wire, touching in inputs)
     assert not world.status().touching and not world.status().touch_sensing
 
 
@@ -548,26 +647,13 @@ def test_a_free_running_camera_exposes_at_multiples_of_its_period(scene, truth, 
     assert np.allclose(np.array(stamps) * 5.0, np.round(np.array(stamps) * 5.0), atol=1e-6)
 
 
-# --- state reports and settings -------------------------------------------------------
-
-
-def test_welder_state_comes_every_n_cycles_stamped_with_the_cycle(scene, truth, joint):
-    world = make_world(scene, truth, state_every_n_cycles=25)
-    drive = Driver(world)
-    pose = tcp_at(joint, 0.0, 60.0, 50.0)
-    reports = []
-    for _ in range(250):
-        t, events = drive.step(pose)
-        if events is not None and events.welder is not None:
-            assert events.welder.sim_time_s == t
-            reports.append(drive.k - 1)
-    assert len(reports) == 10 and np.all(np.diff(reports) == 25)
+# --- settings ---------------------------------------------------------------------
 
 
 @pytest.mark.parametrize('field, value', [
     ('cycle_s', 0.0), ('cycle_s', float('nan')), ('profile_rate_hz', -25.0),
     ('arc_break_distance_mm', 0.0), ('camera_rate_hz', -1.0),
-    ('deposit_every_n_cycles', 0), ('state_every_n_cycles', -3)])
+    ('deposit_every_n_cycles', 0)])
 def test_cell_settings_reject_bad_values_naming_the_field(field, value):
     with pytest.raises(ValueError, match=f'^{field}='):
         CellSettings(**{field: value})
@@ -597,11 +683,9 @@ def test_profile_rate_changes_take_the_next_profile_and_reject_bad_rates(scene, 
 
 
 def test_the_outputs_strike_and_stop_the_arc_and_the_inputs_report_it(scene, truth, joint):
-    from weld_rsi_bridge.welder_channels import WelderOutputs
     world = make_world(scene, truth)
     drive = Driver(world)
-    arc = WelderOutputs(arc_on=True, gas=True, wire_feed_m_min=ARC.wire_feed_mm_s * 0.06,
-                        current_a=ARC.current_a, voltage_v=ARC.voltage_v)
+    arc = ARC_ON
     # away from the work the arc-on output strikes nothing, and says why
     far = tcp_at(joint, 0.0, 60.0, 40.0)
     drive.step(far)

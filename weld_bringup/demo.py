@@ -95,10 +95,10 @@ def run_job(options: DemoOptions, say=print) -> tuple[int, Path]:
         DemoError: The graph did not come up or the job could not start.
     """
     import rclpy
-    from weld_core.action_client import ThreadSafeActionClient
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
 
+    from weld_bringup.job_client import start_job
     from weld_bringup.recorder import BagRecorder
     from weld_bringup.supervisor import Supervisor, SupervisorError
     from weld_interfaces.action import RunJob
@@ -146,38 +146,12 @@ def run_job(options: DemoOptions, say=print) -> tuple[int, Path]:
         recorder = BagRecorder(node, run_dir / 'bag')
         recorder.start()
         time.sleep(1.0)  # let the recorder subscribe to the latched topics first
-        client = ThreadSafeActionClient(node, RunJob, '/sequencer/run_job')
-        if not client.wait_for_server(timeout_sec=30.0):
+        job = start_job(node, RunJob.Goal(first_joint=options.first_joint,
+                                          procedure_file=str(options.procedure_file)), say)
+        if job is None:
             raise DemoError('the sequencer does not serve /sequencer/run_job')
-        last = {'line': ''}
-
-        def on_feedback(feedback) -> None:
-            status = feedback.feedback.status
-            line = (f'[{100 * status.progress:5.1f} %] {status.state:13s} '
-                    f'joint {status.joint_sequence}/{status.joint_count} '
-                    f'pass {status.pass_index}/{status.pass_count}  {status.message}')
-            if line != last['line']:
-                last['line'] = line
-                say(line)
-
-        done = threading.Event()
-        goal = RunJob.Goal(first_joint=options.first_joint,
-                           procedure_file=str(options.procedure_file))
-        send = client.send_goal_async(goal, feedback_callback=on_feedback)
-
-        def on_goal(future) -> None:
-            handle = future.result()
-            if not handle.accepted:
-                outcome['error'] = 'the sequencer rejected the job'
-                done.set()
-                return
-            outcome['handle'] = handle
-            handle.get_result_async().add_done_callback(
-                lambda f: (outcome.__setitem__('result', f.result().result), done.set()))
-
-        send.add_done_callback(on_goal)
         deadline = time.monotonic() + options.job_timeout_s
-        while not done.wait(0.5):
+        while not job.done.wait(0.5):
             for event in supervisor.poll():
                 say(f'weld demo: {event.describe()}')
             if supervisor.failed is not None:
@@ -186,12 +160,14 @@ def run_job(options: DemoOptions, say=print) -> tuple[int, Path]:
             if time.monotonic() > deadline:
                 outcome['error'] = f'the job did not end within {options.job_timeout_s:.0f} s'
                 break
+        outcome['error'] = outcome['error'] or job.error
         if outcome['error'] is not None:
             say(f'weld demo: {outcome["error"]}')
             if supervisor.failed is None or supervisor.failed.name != 'sequencer':
-                _cancel_job(outcome.get('handle'), done, say)
+                job.cancel(lambda text: say(f'weld demo: {text}'))
         else:
             _wait_for_final_status(recorder)
+        outcome['result'] = job.result
         time.sleep(1.0)  # the last joint records travel on their own topic
     except KeyboardInterrupt:
         outcome['error'] = 'interrupted'
@@ -214,18 +190,6 @@ def run_job(options: DemoOptions, say=print) -> tuple[int, Path]:
     code = write_outputs(run_dir, options, wall_time_s, say)
     ok = result is not None and result.success and code == 0
     return (0 if ok else 1), run_dir
-
-
-def _cancel_job(handle, done: threading.Event, say, timeout_s: float = 120.0) -> None:
-    """Cancel a running job and wait for its end, so that the sequencer takes the arc
-    off, stops on a ramp and retracts before the graph is torn down (and the bag
-    holds that end)."""
-    if handle is None:
-        return
-    say('weld demo: cancelling the job (arc off, stop, retract)')
-    handle.cancel_goal_async()
-    if not done.wait(timeout_s):
-        say(f'weld demo: the job did not end within {timeout_s:.0f} s of the cancel')
 
 
 def _wait_for_final_status(recorder, timeout_s: float = 60.0) -> bool:

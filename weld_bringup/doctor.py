@@ -244,8 +244,6 @@ PUBLISHED_TOPICS: dict[str, tuple[_Rule, ...]] = {
         ('/scancontrol_pointcloud', ('profiler.rate_hz', 'profiler.transfer_on_start'),
          _rate_param('profiler.rate_hz', on_demand_if='profiler.transfer_on_start',
                      on_demand_when=False)),
-        ('/welder/state', ('cycle_ms', 'welder.state_every_n_cycles'),
-         _per_cycles('welder.state_every_n_cycles', default=25)),
         ('/sim/ground_truth', (), _fixed(LATCHED, why='latched scene truth')),
         ('/sim/deposits', (), _fixed(LATCHED, why='latched deposits')),
     ),
@@ -253,6 +251,11 @@ PUBLISHED_TOPICS: dict[str, tuple[_Rule, ...]] = {
         ('/rsi/tcp_pose', ('cycle_ms', 'pose_publish_every_n'),
          _per_cycles('pose_publish_every_n')),
         ('/rsi/state', ('state_rate_hz',), _rate_param('state_rate_hz', clock=WALL_CLOCK)),
+        ('/rsi/welder_io', ('cycle_ms', 'pose_publish_every_n', 'welder_io_file'),
+         _per_cycles('pose_publish_every_n', only_if='welder_io_file')),
+    ),
+    'welder_io': (
+        ('/welder/state', (), _fixed(ON_DEMAND, why='with each /rsi/welder_io')),
     ),
     'qr_localizer': (
         ('/localization/joints', (), _fixed(ON_DEMAND, why='after a localisation')),

@@ -1,4 +1,5 @@
-"""``weld demo`` (the main job on the simulated cell) and ``weld report`` (from a run's bag)."""
+"""``weld demo`` (the main job on the simulated cell), ``weld job run`` (a job on a graph that
+is up) and ``weld report`` (from a run's bag)."""
 
 from __future__ import annotations
 
@@ -32,6 +33,49 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return code
 
 
+def cmd_job_run(args: argparse.Namespace) -> int:
+    """Send a job to the sequencer of the graph that is up, print its progress, wait for its end."""
+    import threading
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from weld_bringup.job_client import start_job
+    from weld_interfaces.action import RunJob
+
+    if args.wps and not Path(args.wps).is_file():
+        print(f'weld job run: error: procedure file {args.wps} does not exist')
+        return 2
+    context = rclpy.context.Context()
+    rclpy.init(context=context)
+    executor = SingleThreadedExecutor(context=context)
+    try:
+        node = rclpy.create_node('weld_job', context=context)
+        executor.add_node(node)
+        threading.Thread(target=executor.spin, daemon=True).start()
+        goal = RunJob.Goal(first_joint=args.first_joint, resume=args.resume,
+                           procedure_file=args.wps or '')
+        job = start_job(node, goal, print, server_timeout_s=args.server_timeout)
+        if job is None:
+            print('weld job run: error: no sequencer serves /sequencer/run_job (is the graph '
+                  'up? weld up sim | cell)')
+            return 2
+        try:
+            if not job.done.wait(args.timeout):
+                print(f'weld job run: the job did not end within {args.timeout:.0f} s')
+                job.cancel(print)
+        except KeyboardInterrupt:
+            job.cancel(print)
+        if job.result is None:
+            print(f'weld job run: {job.error or "no result"}')
+            return 1
+        print(f'weld job run: {job.result.message}')
+        return 0 if job.result.success else 1
+    finally:
+        executor.shutdown()
+        rclpy.try_shutdown(context=context)
+
+
 def cmd_report(args: argparse.Namespace) -> int:
     """Re-make schedules, report and summary of a run folder from its bag."""
     run_dir = Path(args.run_dir)
@@ -63,6 +107,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     demo.add_argument('--echo-nodes', action='store_true',
                       help="print the nodes' output too (default: runs/<stamp>/graph.log)")
     demo.set_defaults(func=cmd_demo)
+    job = subparsers.add_parser('job', help='jobs on a graph that is up (weld up sim | cell)')
+    job_sub = job.add_subparsers(dest='job_command', required=True)
+    run = job_sub.add_parser('run', help='run a job: every joint in view, in sequence order')
+    run.add_argument('--first-joint', type=int, default=0,
+                     help='sequence number to start from (0: the first in view)')
+    run.add_argument('--resume', action='store_true',
+                     help='go on with the joint the last job stopped in (or --first-joint): '
+                          're-scan its fill, re-plan, weld the remaining passes')
+    run.add_argument('--wps', default='', help="welding procedure (WPS YAML; default: the "
+                                               "sequencer's procedure_file)")
+    run.add_argument('--timeout', type=float, default=DemoOptions.job_timeout_s,
+                     help='wall-time limit of the job, s (default %(default).0f)')
+    run.add_argument('--server-timeout', type=float, default=30.0,
+                     help='wait this long for the sequencer, s')
+    run.set_defaults(func=cmd_job_run)
     report = subparsers.add_parser('report', help='re-make the report of a run from its bag')
     report.add_argument('run_dir', help='a runs/<stamp>/ folder')
     report.add_argument('--wps', default=str(CONFIG_DIR / 'wps' / 'paper_table_3_8.yaml'),

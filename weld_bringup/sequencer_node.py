@@ -140,6 +140,10 @@ class Sequencer(Node):
         self._robot_connected = None
         self._status = JobStatus(state=JobState.IDLE.value)
         self._errors: list[str] = []
+        # the last record of each joint, and the joint the last job stopped in: what a
+        # resume goes on from
+        self._records: dict[int, JointResult] = {}
+        self._stopped_in: int | None = None
         self.create_timer(0.5, self._publish_status, callback_group=self._group)
         self.get_logger().info('sequencer ready: action /sequencer/run_job')
 
@@ -279,12 +283,17 @@ class Sequencer(Node):
         settings = self._settings()
         self._joints_completed = 0
         self._passes_completed = 0
+        resume = self._resume_record(request) if request.resume else None
+        first_joint = resume.joint_sequence if resume is not None else request.first_joint
+        if resume is not None and resume.passes_completed == 0:
+            resume = None             # nothing welded yet: the joint from its start
+        self._stopped_in = None
         joints = self._localize_all(settings)
-        joints = [j for j in joints if j.sequence_number >= request.first_joint]
+        joints = [j for j in joints if j.sequence_number >= first_joint]
         joints = joints[:self.get_parameter('max_joints').value]
         if not joints:
             raise JobError(JobState.LOCALIZING,
-                           f'no joint in view with sequence number >= {request.first_joint}')
+                           f'no joint in view with sequence number >= {first_joint}')
         sequence = ', '.join(str(j.sequence_number) for j in joints)
         self.get_logger().info(f'{len(joints)} joint(s) in view, welding in order {sequence}')
         self._set_status(joint_count=len(joints))
@@ -292,9 +301,11 @@ class Sequencer(Node):
         for index, joint in enumerate(joints):
             record = JointResult(joint_sequence=joint.sequence_number, marker_pose=joint.pose)
             record.header.frame_id = 'base'
+            earlier = resume if resume is not None and \
+                resume.joint_sequence == joint.sequence_number else None
             try:
                 self._weld_joint(index, len(joints), joint, request.procedure_file, settings,
-                                 record)
+                                 record, earlier)
                 record.success = True
                 record.message = 'welded'
                 self._joints_completed += 1
@@ -304,6 +315,8 @@ class Sequencer(Node):
                 self._errors.append(f'joint {joint.sequence_number}: {error}')
                 self.get_logger().error(f'joint {joint.sequence_number} failed: {error}')
                 failures.append(joint.sequence_number)
+                if self._stopped_in is None:
+                    self._stopped_in = joint.sequence_number
                 self._make_safe(retract=not error.joint_fatal)
                 if error.joint_fatal or not self.get_parameter('continue_on_joint_fault').value:
                     self._publish_record(record)
@@ -370,18 +383,40 @@ class Sequencer(Node):
 
     def _publish_record(self, record: JointResult) -> None:
         record.header.stamp = self.get_clock().now().to_msg()
+        self._records[record.joint_sequence] = copy.deepcopy(record)
         self._result_publisher.publish(record)
 
+    def _resume_record(self, request: RunJob.Goal) -> JointResult:
+        """The record of the joint a resume goes on with.
+
+        Raises:
+            JobError: Nothing to resume (the reason names the joint); fatal to the job,
+                so that nothing moves.
+        """
+        sequence = request.first_joint or self._stopped_in
+        if not sequence:
+            raise JobError(JobState.IDLE, 'nothing to resume: no job of this sequencer '
+                                          'stopped in a joint (give first_joint)', True)
+        record = self._records.get(sequence)
+        if record is None or record.groove.length <= 0.0:
+            raise JobError(JobState.IDLE, f'cannot resume joint {sequence}: this sequencer '
+                                          'never measured it (run the job from it instead)', True)
+        if record.success:
+            raise JobError(JobState.IDLE, f'cannot resume joint {sequence}: it is welded', True)
+        return record
+
     def _weld_joint(self, index: int, count: int, joint, procedure_file: str,
-                    settings: JobSettings, record: JointResult) -> None:
+                    settings: JobSettings, record: JointResult,
+                    earlier: JointResult | None = None) -> None:
         sequence = joint.sequence_number
         marker = msg_to_pose(joint.pose)
+        if earlier is not None:
+            self._resume_joint(index, count, marker, procedure_file, settings, record, earlier)
+            return
         self._set_status(JobState.TOUCH_SENSING, f'joint {sequence}: initial torch pose',
                          joint_sequence=sequence, pass_index=0, pass_count=0,
                          progress=job_progress(index, count, 0, 0))
-        torch = TorchPoseParameters(standoff_mm=self.get_parameter('touch_standoff_mm').value,
-                                    clearance_mm=settings.clearance_mm)
-        clearance_pose, start_pose = approach_poses(marker, torch)
+        clearance_pose, start_pose = self._approach_poses(marker, settings)
         self._move_to(clearance_pose, settings)
         self._move_to(start_pose, settings)
 
@@ -433,9 +468,62 @@ class Sequencer(Node):
 
         self._set_status(JobState.PLANNING, f'joint {sequence}: planning')
         schedule = self._plan_passes(scan.features, procedure_file, 0)
-        record.passes_planned = len(schedule.passes)
+        self._weld_passes(index, count, marker, seam_frame, length_mm, scan.features, schedule,
+                          0, procedure_file, settings, record)
+
+    def _approach_poses(self, marker: Pose, settings: JobSettings) -> tuple[Pose, Pose]:
+        """The clearance pose over a joint's marker and the initial torch pose (base, mm)."""
+        return approach_poses(marker, TorchPoseParameters(
+            standoff_mm=self.get_parameter('touch_standoff_mm').value,
+            clearance_mm=settings.clearance_mm))
+
+    def _resume_joint(self, index: int, count: int, marker: Pose, procedure_file: str,
+                      settings: JobSettings, record: JointResult, earlier: JointResult) -> None:
+        """Go on with a half-welded joint: its seam and groove as measured, its fill re-scanned."""
+        sequence = earlier.joint_sequence
+        for name in ('touch_point_pose', 'seam_frame', 'error_about_x', 'error_about_y',
+                     'error_about_z', 'groove', 'arc_time'):
+            setattr(record, name, copy.deepcopy(getattr(earlier, name)))
+        done = earlier.passes_completed
+        record.passes_completed = done
+        seam_frame = msg_to_pose(earlier.seam_frame)
+        length_mm = earlier.groove.length / MM
+        self.get_logger().info(f'joint {sequence}: resuming after {done} pass(es)')
+        self._set_status(JobState.TOUCH_SENSING, f'joint {sequence}: resuming after {done} '
+                         'pass(es)', joint_sequence=sequence, pass_index=done, pass_count=0,
+                         progress=job_progress(index, count, 0, 0))
+        # from wherever the last job left the torch, over the joint as a joint's start is
+        self._move_to(self._approach_poses(marker, settings)[0], settings)
+        # no current plan to fall back on: a failed re-scan or re-plan ends the joint
+        schedule = self._replan(index, count, sequence, seam_frame, length_mm, earlier.groove,
+                                done, done, procedure_file, settings)
+        self._weld_passes(index, count, marker, seam_frame, length_mm, earlier.groove, schedule,
+                          done, procedure_file, settings, record)
+
+    def _replan(self, index: int, count: int, sequence: int, seam_frame: Pose,
+                length_mm: float, empty_groove, done: int, total: int, procedure_file: str,
+                settings: JobSettings):
+        """Re-scan the fill after ``done`` passes and plan what remains.
+
+        Raises:
+            JobError: The re-scan measured no fill, or the planner refused.
+        """
+        self._set_status(JobState.SCANNING, f'joint {sequence}: re-scanning after pass {done}',
+                         progress=job_progress(index, count, done, max(total, done)))
+        rescan = self._measure(sequence, seam_frame, length_mm, settings, rescan=True)
+        fill = rescan.features.root_offset
+        if fill.samples == 0 or not fill.value > 0.0:
+            raise JobError(JobState.SCANNING, 'the re-scan measured no fill')
+        self._set_status(JobState.PLANNING, f'joint {sequence}: re-planning')
+        return self._plan_passes(_with_fill(empty_groove, rescan.features), procedure_file, done)
+
+    def _weld_passes(self, index: int, count: int, marker: Pose, seam_frame: Pose,
+                     length_mm: float, empty_groove, schedule, done: int, procedure_file: str,
+                     settings: JobSettings, record: JointResult) -> None:
+        """Weld a schedule's passes, re-scanning and re-planning where it says so."""
+        sequence = record.joint_sequence
+        record.passes_planned = done + len(schedule.passes)
         passes = list(schedule.passes)
-        done = 0
         while passes:
             weld_pass = passes.pop(0)
             total = done + 1 + len(passes)
@@ -455,18 +543,9 @@ class Sequencer(Node):
                                                       or passes[0].pass_in_layer == 1):
                 # re-plan up to the start of the cap; a cap once begun is welded as
                 # planned (its beads stand above the top, no groove left to measure)
-                self._set_status(JobState.SCANNING, f'joint {sequence}: re-scanning after '
-                                                    f'pass {done}',
-                                 progress=job_progress(index, count, done, total))
                 try:
-                    rescan = self._measure(sequence, seam_frame, length_mm, settings,
-                                           rescan=True)
-                    fill = rescan.features.root_offset
-                    if fill.samples == 0 or not fill.value > 0.0:
-                        raise JobError(JobState.SCANNING, 'the re-scan measured no fill')
-                    self._set_status(JobState.PLANNING, f'joint {sequence}: re-planning')
-                    schedule = self._plan_passes(_with_fill(scan.features, rescan.features),
-                                                 procedure_file, done)
+                    schedule = self._replan(index, count, sequence, seam_frame, length_mm,
+                                            empty_groove, done, total, procedure_file, settings)
                 except JobError as error:
                     if error.joint_fatal:
                         raise

@@ -32,6 +32,7 @@ set(msg_files
   "msg/RobotState.msg"
   "msg/WeldPass.msg"
   "msg/WeldSchedule.msg"
+  "msg/WelderIO.msg"
   "msg/WelderState.msg"
 )
 set(srv_files
@@ -39,6 +40,7 @@ set(srv_files
   "srv/Localize.srv"
   "srv/PlanSchedule.srv"
   "srv/SetArc.srv"
+  "srv/SetWelderIO.srv"
 )
 set(action_files
   "action/ExecutePass.action"

@@ -63,7 +63,8 @@ from weld_rsi_bridge.protocol import (CARTESIAN_AXES, Datagram, RsiConfig, corre
                                       frame_to_rp, sen_format)
 from weld_rsi_bridge.safety import SafetyLimits, check_move, step_violation
 from weld_rsi_bridge.trajectory import LinearMove, WeaveSpec
-from weld_rsi_bridge.welder_channels import NO_INPUTS, NO_OUTPUTS, WelderChannels, WelderOutputs
+from weld_rsi_bridge.welder_channels import (NO_INPUTS, NO_OUTPUTS, WelderChannels,
+                                              WelderInputs, WelderOutputs)
 
 MODES = ('relative', 'absolute')
 # A resumed robot further than this from the last command has been moved by someone else.
@@ -138,6 +139,8 @@ class ControllerSnapshot:
         duplicates: Datagrams with an IPOC already answered.
         resyncs: Times the commanded pose was re-synchronised to RIst.
         rejected_corrections: Sensor corrections refused (cumulative limit).
+        welder_outputs: The welder's outputs in the last reply.
+        welder_inputs: The welder's inputs in the last datagram.
     """
 
     ipoc: int = 0
@@ -153,6 +156,8 @@ class ControllerSnapshot:
     duplicates: int = 0
     resyncs: int = 0
     rejected_corrections: int = 0
+    welder_outputs: WelderOutputs = NO_OUTPUTS
+    welder_inputs: WelderInputs = NO_INPUTS
 
 
 class RsiController:
@@ -227,6 +232,15 @@ class RsiController:
         return self._cycle_ms
 
     @property
+    def welder_io(self) -> tuple[WelderOutputs, WelderInputs]:
+        """The welder's outputs in the last reply and its inputs in the last datagram.
+
+        As the snapshot has them (the last applied cycle), not as the next reply,
+        already planned, will have them.
+        """
+        return self._applied_welder_io
+
+    @property
     def path_start_ipoc(self) -> int | None:
         """IPOC of the first cycle of the running move's path (None: none runs, or it holds)."""
         handle = self._handle
@@ -245,7 +259,8 @@ class RsiController:
         Commands: ``('move', MoveHandle)``, ``('cancel', MoveHandle)``,
         ``('correct', translation_mm (3,), rotvec_deg (3,))``, ``('stop', reason)``,
         ``('reset',)``, ``('clear_correction',)``, ``('gap',)``, ``('limits', SafetyLimits)``,
-        ``('welder', WelderOutputs)`` (outside a move that welds, which owns the outputs).
+        ``('welder', WelderOutputs)`` (outside a move; during a move only all outputs
+        off is taken, and it stops a move that welds or touches).
         """
         self._commands.append(command)
 
@@ -307,6 +322,7 @@ class RsiController:
         self._welder_out = NO_OUTPUTS
         self._welder_in = NO_INPUTS
         self._welder_values: tuple = (None, [])
+        self._applied_welder_io = (NO_OUTPUTS, NO_INPUTS)
 
     def _finish(self, handle: MoveHandle, success: bool, message: str,
                 frame: tuple[float, ...] | None) -> None:
@@ -394,8 +410,26 @@ class RsiController:
             elif kind == 'limits':
                 self.limits = command[1]
             elif kind == 'welder':
-                if not (self._handle is not None and self._handle.arc_phase in ('strike', 'weld')):
-                    self._welder_out = command[1]
+                self._set_welder(command[1])
+
+    def _set_welder(self, outputs: WelderOutputs) -> None:
+        handle = self._handle
+        if handle is None:
+            self._welder_out = outputs
+            return
+        # a move owns the outputs it switched; switching them all off stops it
+        if outputs.arc_on or outputs.gas or outputs.wire_inch or outputs.touch_sense:
+            return
+        if handle.arc_phase in ('strike', 'weld'):
+            handle.arc_fault = (f'arc switched off by command after {handle.move.distance_mm:.1f} '
+                                'mm of the pass: motion stopped')
+            handle.arc_phase = 'ended'
+            handle.move.cancel()
+        elif handle.guard_phase is not None:
+            handle.arc_fault = 'touch sensing switched off by command: motion stopped'
+            handle.guard_phase = None
+            handle.move.cancel()
+        self._welder_out = outputs
 
     def _add_correction(self, translation_mm: np.ndarray, rotvec_deg: np.ndarray) -> None:
         if not (np.all(np.isfinite(translation_mm)) and np.all(np.isfinite(rotvec_deg))):
@@ -761,14 +795,16 @@ class RsiController:
 
     def _set_snapshot(self, ipoc: int, delay: float | None, measured: tuple[float, ...]) -> None:
         # Only the arguments now: building the snapshot is left to whoever reads it.
+        self._applied_welder_io = (self._welder_out, self._welder_in)
         self._snapshot_args = (ipoc, delay, measured, self._corr_nonzero, self._corr_p,
                                self._corr_r, self._handle is not None or self._finishing is not None,
                                self._stopped, self._fault, self._cycles, self._duplicates,
-                               self._resyncs, self._rejected)
+                               self._resyncs, self._rejected, self._welder_out, self._welder_in)
 
     @staticmethod
     def _snapshot(ipoc, delay, measured, corr_nonzero, corr_p, corr_r, moving, stopped, fault,
-                  cycles, duplicates, resyncs, rejected) -> ControllerSnapshot:
+                  cycles, duplicates, resyncs, rejected, welder_out,
+                  welder_in) -> ControllerSnapshot:
         if corr_nonzero:
             correction_mm = tuple(corr_p.tolist())
             correction_rotvec_deg = tuple(np.degrees(Rotation.from_matrix(corr_r).as_rotvec()).tolist())
@@ -779,4 +815,4 @@ class RsiController:
             measured_frame=measured, commanded_frame=None, moving=moving, stopped=stopped,
             correction_mm=correction_mm, correction_rotvec_deg=correction_rotvec_deg,
             fault=fault, cycles=cycles, duplicates=duplicates, resyncs=resyncs,
-            rejected_corrections=rejected)
+            rejected_corrections=rejected, welder_outputs=welder_out, welder_inputs=welder_in)

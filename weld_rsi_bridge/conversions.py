@@ -15,11 +15,11 @@ from geometry_msgs.msg import PoseStamped
 from weld_core.conversions import msg_to_vector, vector_to_msg
 from weld_core.frames import kuka_abc_to_quaternion
 from weld_core.units import MM_PER_M
-from weld_interfaces.msg import PoseCorrection, RobotState
+from weld_interfaces.msg import PoseCorrection, RobotState, WelderIO
 from weld_rsi_bridge.controller import ControllerSnapshot
-from weld_rsi_bridge.errors import MoveRejected
+from weld_rsi_bridge.errors import LimitError, MoveRejected
 from weld_rsi_bridge.trajectory import WeaveSpec
-from weld_rsi_bridge.welder_channels import WelderOutputs
+from weld_rsi_bridge.welder_channels import WelderInputs, WelderOutputs
 
 
 def frame_to_stamped(frame: tuple[float, ...], stamp: Time, frame_id: str = 'base') -> PoseStamped:
@@ -62,13 +62,46 @@ def arc_from_goal(wire_feed_m_s: float, current_a: float, voltage_v: float) -> W
     Raises:
         MoveRejected: A set-point that is not finite, or no wire feed.
     """
-    values = (wire_feed_m_s, current_a, voltage_v)
-    if not all(math.isfinite(v) for v in values) or wire_feed_m_s <= 0.0 or \
-            current_a < 0.0 or voltage_v < 0.0:
-        raise MoveRejected(f'arc set-points {values} (wire feed m/s, A, V): the wire feed must '
-                           'be > 0, all finite and none negative')
+    _checked_setpoints(wire_feed_m_s, current_a, voltage_v, MoveRejected)
+    if wire_feed_m_s <= 0.0:
+        raise MoveRejected(f'arc set-points: a wire feed of {wire_feed_m_s} m/s: a move that '
+                           'welds needs one > 0')
     return WelderOutputs(arc_on=True, gas=True, wire_feed_m_min=wire_feed_m_s * 60.0,
                          current_a=float(current_a), voltage_v=float(voltage_v))
+
+
+def _checked_setpoints(wire_feed_m_s: float, current_a: float, voltage_v: float,
+                       error: type[LimitError]) -> tuple[float, float, float]:
+    values = (wire_feed_m_s, current_a, voltage_v)
+    if not all(math.isfinite(v) and v >= 0.0 for v in values):
+        raise error(f'welder set-points {values} (wire feed m/s, A, V) must be finite and '
+                    'not negative')
+    return values
+
+
+def welder_outputs_from_request(request) -> WelderOutputs:
+    """A SetWelderIO request (m/s, A, V) to the welder's outputs (wire feed in m/min).
+
+    Raises:
+        LimitError: A set-point that is not finite or negative.
+    """
+    wire_feed_m_s, current_a, voltage_v = _checked_setpoints(
+        request.wire_feed_speed, request.current, request.voltage, LimitError)
+    return WelderOutputs(arc_on=bool(request.arc_on), gas=bool(request.gas),
+                         wire_inch=bool(request.wire_inch), touch_sense=bool(request.touch_sense),
+                         wire_feed_m_min=wire_feed_m_s * 60.0, current_a=float(current_a),
+                         voltage_v=float(voltage_v))
+
+
+def welder_io_to_msg(outputs: WelderOutputs, inputs: WelderInputs, stamp: Time) -> WelderIO:
+    """The welder's outputs and inputs of a cycle to WelderIO (wire feed in m/s)."""
+    msg = WelderIO(arc_on=outputs.arc_on, gas=outputs.gas, wire_inch=outputs.wire_inch,
+                   touch_sense=outputs.touch_sense,
+                   wire_feed_speed=outputs.wire_feed_m_min / 60.0, current=outputs.current_a,
+                   voltage=outputs.voltage_v, arc_established=inputs.arc_established,
+                   process_ready=inputs.process_ready, wire_touch=inputs.wire_touch)
+    msg.header.stamp = stamp
+    return msg
 
 
 def state_to_msg(snapshot: ControllerSnapshot, stamp: Time, *, connected: bool, mode: str,

@@ -20,12 +20,13 @@ per message, order kept):
   ``('settings', watchdog_s, ros_timeout_s)``, ``('shutdown', send_stop, linger_s)``.
   The loop reads them without blocking after each reply, before it prepares
   the next one, so a command takes effect within two cycles.
-* loop -> node: ``('state', ...)`` once per ``state_every`` cycles of the robot's
-  clock: in the first cycle of each move's path and then every ``state_every``
-  cycles of the robot's clock (IPOC) from it, so that the poses a node
-  interpolates fall on the same places of a motion however long the rests
-  before it and however the replies went; dropped, never waited for, when the
-  node does not read), ``('done', id, ...)`` when a move
+* loop -> node: ``('state', ...)`` in the first cycle of each move's path and
+  then every ``state_every`` cycles of the robot's clock (IPOC) from it, so
+  that the poses a node interpolates fall on the same places of a motion
+  however long the rests before it and however the replies went, and (flagged
+  as not windowed) in each cycle the welder's I/O changes; queued in order, never
+  waited for, when the node does not read at once, and dropped only past a
+  minute's worth), ``('done', id, ...)`` when a move
   ends and ``('event', text)`` (queued until the node reads them).
 
 The UDP socket is bound by the node (so a bad port fails there) and handed to
@@ -76,6 +77,8 @@ def _pack_nominal(nominal) -> tuple | None:
 def _unpack_nominal(packed) -> tuple[np.ndarray, np.ndarray] | None:
     return None if packed is None else (np.array(packed[0]), np.array(packed[1]))
 _LINGER_S = 0.2
+# states queued for a node that does not read: a minute of 4 ms cycles
+_MAX_QUEUED_STATES = 15000
 
 
 class LoopProcessError(RsiConfigError):
@@ -93,12 +96,15 @@ class _ChildLink:
         self.server = server
         self.state_every = max(1, int(state_every))
         self.handles: dict[int, MoveHandle] = {}
-        self.outbox: collections.deque[bytes] = collections.deque()
+        # (pickled message, is a state) in send order
+        self.outbox: collections.deque[tuple[bytes, bool]] = collections.deque()
+        self._queued_states = 0
         self.dropped_states = 0
         self._window_ms = self.state_every * server.controller.cycle_ms
         self._last_window: int | None = None
         self._origin_ipoc = 0          # the windows count from the latest path's first cycle
         self._events_seen = 0
+        self._welder_io = server.controller.welder_io
 
     def _poll(self) -> None:
         server, controller = self.server, self.server.controller
@@ -145,22 +151,35 @@ class _ChildLink:
                 controller.submit(message)
 
     def _send_important(self, message: tuple) -> None:
-        self.outbox.append(pickle.dumps(message, pickle.HIGHEST_PROTOCOL))
+        self.outbox.append((pickle.dumps(message, pickle.HIGHEST_PROTOCOL), False))
+
+    def _queue_state(self, windowed: bool) -> None:
+        # every state reaches the node, in order: a pose left out would change what a
+        # scan interpolates. Only past the cap (the node not reading for many seconds)
+        # are new ones dropped, and counted.
+        if self._queued_states >= _MAX_QUEUED_STATES:
+            self.dropped_states += 1
+            return
+        self.outbox.append((self._state(windowed), True))
+        self._queued_states += 1
 
     def _flush(self) -> bool:
         """Send queued messages; False if the link is full."""
         while self.outbox:
+            data, is_state = self.outbox[0]
             try:
-                self.ipc.send(self.outbox[0])
+                self.ipc.send(data)
             except BlockingIOError:
                 return False
             except OSError:
                 self.outbox.clear()
+                self._queued_states = 0
                 return False
             self.outbox.popleft()
+            self._queued_states -= is_state
         return True
 
-    def _state(self) -> bytes:
+    def _state(self, windowed: bool) -> bytes:
         server, controller = self.server, self.server.controller
         handle = controller._handle or controller._finishing
         progress = None if handle is None or not hasattr(handle, 'move_id') else (
@@ -170,7 +189,7 @@ class _ChildLink:
              progress,
              (server.received, server.replied, server.fast_replies, server.malformed,
               server.foreign, server.gaps, server.connected, server.robot_address,
-              self.dropped_states)), pickle.HIGHEST_PROTOCOL)
+              self.dropped_states), windowed), pickle.HIGHEST_PROTOCOL)
 
     def exchange(self, force_state: bool = False) -> None:
         """Read commands, report finished moves and events, and (every Nth call) the state."""
@@ -193,22 +212,20 @@ class _ChildLink:
                                    handle.touched)))
         while server.events:
             self._send_important(('event', server.events.popleft()))
-        if not self._flush():
-            return
         ipoc = controller.last_ipoc
         started = controller.path_start_ipoc
         if started is not None and started > self._origin_ipoc:
             self._origin_ipoc = started
             self._last_window = None
         window = (ipoc - self._origin_ipoc) // self._window_ms if ipoc is not None else None
-        if force_state or window != self._last_window:
+        welder_io = controller.welder_io
+        windowed = force_state or window != self._last_window
+        if windowed or welder_io != self._welder_io:
+            # a change of the welder's I/O is reported in its cycle, not at the next window
             self._last_window = window
-            try:
-                self.ipc.send(self._state())
-            except BlockingIOError:
-                self.dropped_states += 1
-            except OSError:
-                pass
+            self._welder_io = welder_io
+            self._queue_state(windowed)
+        self._flush()
 
     def on_cycle(self, server) -> None:
         self.exchange()
@@ -291,6 +308,8 @@ class RsiLoopProcess:
         connected: Robot datagrams arriving (loop's watchdog).
         robot_address: (ip, port) being answered, None before the first datagram.
         alive: False once the loop process has ended.
+        windowed: The latest state message is one of the ``state_every`` windows
+            (not only a change of the welder's I/O).
     """
 
     def __init__(self, config: RsiConfig, mode: str, cycle_s: float, limits: SafetyLimits,
@@ -339,6 +358,7 @@ class RsiLoopProcess:
         self.connected = False
         self.robot_address: tuple[str, int] | None = None
         self.alive = True
+        self.windowed = False
         self._nominal: tuple[np.ndarray, np.ndarray] | None = None
         self._handles: dict[int, MoveHandle] = {}
         self._ids = itertools.count(1)
@@ -490,7 +510,7 @@ class RsiLoopProcess:
             message = pickle.loads(data)
             kind = message[0]
             if kind == 'state':
-                _, snapshot, nominal, progress, counters = message
+                _, snapshot, nominal, progress, counters, self.windowed = message
                 (self.received, self.replied, self.fast_replies, self.malformed, self.foreign,
                  self.gaps, self.connected, self.robot_address, self.dropped_states) = counters
                 self._nominal = _unpack_nominal(nominal)

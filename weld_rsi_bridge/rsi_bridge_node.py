@@ -14,6 +14,10 @@ Interfaces:
     topic ``/rsi/state`` (weld_interfaces/RobotState)
     subscription ``/rsi/correction`` (weld_interfaces/PoseCorrection): each applied once
     services ``/rsi/stop``, ``/rsi/reset``, ``/rsi/clear_correction`` (std_srvs/Trigger)
+    with ``welder_io_file``: topic ``/rsi/welder_io`` (weld_interfaces/WelderIO: the
+        welder's outputs and inputs, with each state and in each cycle they change) and
+        service ``/rsi/set_welder_io`` (weld_interfaces/SetWelderIO: the outputs, for
+        ``welder_io``; during a move only all off, which stops a move that welds or touches)
 """
 
 from __future__ import annotations
@@ -38,11 +42,13 @@ from weld_core.parameters import Param, declare
 from weld_core.qos import COMMAND_QOS, STATE_QOS
 from weld_core.units import MM_PER_M
 from weld_interfaces.action import MoveLinear
-from weld_interfaces.msg import PoseCorrection, RobotState
+from weld_interfaces.msg import PoseCorrection, RobotState, WelderIO
+from weld_interfaces.srv import SetWelderIO
 from weld_rsi_bridge.controller import MODES
 from weld_rsi_bridge.conversions import (arc_from_goal, correction_from_msg, frame_to_stamped,
-                                         state_to_msg, weave_from_goal)
-from weld_rsi_bridge.errors import MoveRejected
+                                         state_to_msg, weave_from_goal, welder_io_to_msg,
+                                         welder_outputs_from_request)
+from weld_rsi_bridge.errors import LimitError, MoveRejected
 from weld_rsi_bridge.loop_process import RsiLoopProcess
 from weld_rsi_bridge.protocol import load_rsi_config
 from weld_rsi_bridge.safety import SafetyLimits
@@ -147,6 +153,8 @@ class RsiBridgeNode(Node):
                                       'would send the robot back to the RSI start pose')
         self._pose_pub = self.create_publisher(PoseStamped, '/rsi/tcp_pose', STATE_QOS)
         self._state_pub = self.create_publisher(RobotState, '/rsi/state', STATE_QOS)
+        self._welder_pub = (self.create_publisher(WelderIO, '/rsi/welder_io', STATE_QOS)
+                            if welder is not None else None)
         port = self.get_parameter('port').value
         self._stamp_from_ipoc = self.get_parameter('stamp_from_ipoc').value
         # The RSI loop runs in a process of its own (no GIL shared with this executor);
@@ -174,6 +182,9 @@ class RsiBridgeNode(Node):
         self.create_service(Trigger, '/rsi/stop', self._on_stop, callback_group=group)
         self.create_service(Trigger, '/rsi/reset', self._on_reset, callback_group=group)
         self.create_service(Trigger, '/rsi/clear_correction', self._on_clear, callback_group=group)
+        if welder is not None:
+            self.create_service(SetWelderIO, '/rsi/set_welder_io', self._on_set_welder_io,
+                                callback_group=group)
         self._action = ActionServer(self, MoveLinear, '/rsi/move_linear', self._execute,
                                     callback_group=group, goal_callback=self._on_goal,
                                     cancel_callback=lambda _: CancelResponse.ACCEPT)
@@ -236,9 +247,13 @@ class RsiBridgeNode(Node):
     def _publish_pose(self, server: RsiLoopProcess) -> None:
         # On the link's reader thread; it can run before __init__ has named the server.
         snapshot = server.snapshot
-        if snapshot.measured_frame is not None:
-            self._pose_pub.publish(frame_to_stamped(snapshot.measured_frame,
-                                                    self._stamp(snapshot.ipoc)))
+        stamp = self._stamp(snapshot.ipoc)
+        if snapshot.measured_frame is not None and server.windowed:
+            self._pose_pub.publish(frame_to_stamped(snapshot.measured_frame, stamp))
+        welder_pub = getattr(self, '_welder_pub', None)
+        if welder_pub is not None:
+            welder_pub.publish(welder_io_to_msg(snapshot.welder_outputs, snapshot.welder_inputs,
+                                                stamp))
 
     # --- ROS side ---------------------------------------------------------------------
 
@@ -294,6 +309,24 @@ class RsiBridgeNode(Node):
         self.controller.submit(('clear_correction',))
         response.success = True
         response.message = 'cumulative correction folded into the nominal pose'
+        return response
+
+    def _on_set_welder_io(self, request: SetWelderIO.Request,
+                          response: SetWelderIO.Response) -> SetWelderIO.Response:
+        try:
+            outputs = welder_outputs_from_request(request)
+        except LimitError as exc:
+            response.success, response.message = False, f'refused: {exc}'
+            return response
+        on = outputs.arc_on or outputs.gas or outputs.wire_inch or outputs.touch_sense
+        if on and self.controller.snapshot.moving:
+            response.success = False
+            response.message = ('refused: a move executes; its outputs are its own (all off is '
+                                'accepted and stops a move that welds or touches)')
+            return response
+        self.controller.submit(('welder', outputs))
+        response.success = True
+        response.message = 'outputs sent with the next reply'
         return response
 
     def _on_goal(self, goal: MoveLinear.Goal) -> GoalResponse:

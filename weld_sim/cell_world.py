@@ -3,14 +3,15 @@
 The controller's RSI thread calls :meth:`CellWorld.cycle` once per RSI cycle
 with the true TCP its datagram reports; at that instant of sim time the world
 steps the welder (deposit, arc break, touch input) and takes the profiler's
-and the camera's samples that fall due. Requests from the graph (arc on and
-off, touch sensing, profile transfer, a camera trigger) take the world's lock
-and act at the TCP of the latest cycle, so nothing can move between a check
-and its effect. The welder's I/O channels (:mod:`weld_rsi_bridge.welder_channels`)
-come with the cycle itself (:class:`WiredCell`): the outputs of the reply the
-controller applied last strike or stop the arc and switch touch sensing at the
-instant of the datagram about to go out, and :attr:`CellWorld.inputs` (arc
-established, wire touch) is what that datagram reports.
+and the camera's samples that fall due. Requests from the graph (profile
+transfer, a camera trigger, an injected arc drop) take the world's lock and act
+at the TCP of the latest cycle, so nothing can move between a check and its
+effect. The welder is reached only through its I/O channels
+(:mod:`weld_rsi_bridge.welder_channels`), as on a real cell, and they come with
+the cycle itself (:class:`WiredCell`): the outputs of the reply the controller
+applied last strike or stop the arc and switch touch sensing at the instant of
+the datagram about to go out, and :attr:`CellWorld.inputs` (arc established,
+wire touch) is what that datagram reports.
 
 What the world does must not depend on how long the graph took between two
 motions (in fast mode the rests last what the graph's latencies last). So the
@@ -55,8 +56,6 @@ class CellSettings:
         profile_rate_hz: Profiler rate in sim time, Hz.
         camera_rate_hz: Free-running camera rate in sim time, Hz (0: triggered only).
         deposit_every_n_cycles: A deposit step every N cycles while the arc burns.
-        state_every_n_cycles: The welder's state is reported every N cycles
-            (and at once when its touch input or arc changes).
         arc_break_distance_mm: The arc breaks when the wire tip is farther than
             this from the work, mm.
     """
@@ -65,7 +64,6 @@ class CellSettings:
     profile_rate_hz: float = 25.0
     camera_rate_hz: float = 0.0
     deposit_every_n_cycles: int = 10
-    state_every_n_cycles: int = 25
     arc_break_distance_mm: float = 15.0
 
     def __post_init__(self) -> None:
@@ -74,9 +72,8 @@ class CellSettings:
                 raise ValueError(f'{name}={getattr(self, name)!r} must be > 0')
         if not self.camera_rate_hz >= 0:
             raise ValueError(f'camera_rate_hz={self.camera_rate_hz!r} must be >= 0')
-        for name in ('deposit_every_n_cycles', 'state_every_n_cycles'):
-            if getattr(self, name) < 1:
-                raise ValueError(f'{name}={getattr(self, name)!r} must be >= 1')
+        if self.deposit_every_n_cycles < 1:
+            raise ValueError(f'deposit_every_n_cycles={self.deposit_every_n_cycles!r} must be >= 1')
 
 
 @dataclass(frozen=True)
@@ -96,7 +93,7 @@ class ArcSettings:
 
 @dataclass(frozen=True)
 class WelderStatus:
-    """The welder's outputs at one instant of sim time.
+    """The welder's state at one instant of sim time.
 
     Attributes:
         sim_time_s: When, s.
@@ -152,15 +149,12 @@ class CycleEvents:
 
     Attributes:
         profile: A profile taken in this cycle.
-        welder: The welder's state to report (changed, or its period came).
         frame: A camera exposure taken in this cycle, with the triggers it answers.
-        deposits_changed: A bead ended without the graph's arc off (the arc broke):
-            publish the deposits.
-        messages: Things to log (an arc that broke).
+        deposits_changed: A bead ended (arc off, or the arc broke): publish the deposits.
+        messages: Things to log (a refused strike, an arc that broke or was dropped).
     """
 
     profile: ProfileSample | None = None
-    welder: WelderStatus | None = None
     frame: tuple[FrameCapture, tuple[FrameRequest, ...]] | None = None
     deposits_changed: bool = False
     messages: tuple[str, ...] = ()
@@ -206,8 +200,6 @@ class CellWorld:
         self._cycles_since_deposit = 0
         self._touch_sensing = False
         self._touching = False
-        self._state_countdown = 0
-        self._state_due = False
         self._transfer = False
         self._profile_period_s = 1.0 / self.settings.profile_rate_hz
         # the profiler's trigger: profile k of motion m at phase_s + k * period
@@ -221,7 +213,6 @@ class CellWorld:
         self._pending_messages: list[str] = []
         self._deposits_changed = False
         self._outputs = NO_OUTPUTS
-        self._io_arc = False          # the arc burns because the arc_on output says so
         self.inputs = WelderInputs(process_ready=True)
 
     # --- the clock: one call per RSI cycle ----------------------------------------
@@ -258,16 +249,8 @@ class CellWorld:
                 self._cycles_since_deposit += 1
                 if self._cycles_since_deposit >= s.deposit_every_n_cycles:
                     self._deposit(self._cycles_since_deposit)
-            elif self._touch_sensing and (moving or self._state_due):
-                touching = self.welder.touching(self.tcp_pose())
-                if touching != self._touching:
-                    self._touching = touching
-                    self._state_due = True
-            self._state_countdown -= 1
-            if self._state_countdown <= 0 or self._state_due:
-                self._state_countdown = s.state_every_n_cycles
-                self._state_due = False
-                events = CycleEvents(welder=self._status())
+            elif self._touch_sensing and moving:
+                self._touching = self.welder.touching(self.tcp_pose())
             if self._transfer and sim_time_s >= self._profile_due_s() - 1e-9:
                 events = events or CycleEvents()
                 events.profile = self._take_profile(sim_time_s)
@@ -308,16 +291,6 @@ class CellWorld:
 
     # --- welder ---------------------------------------------------------------------
 
-    def arc_on(self, arc: ArcSettings) -> int:
-        """Strike the arc at the TCP now; returns the joint under the wire.
-
-        Raises:
-            ArcRefusedError: Settings outside the welder's ranges, the wire not at
-                the work, or no cycle yet (the reason is in the message).
-        """
-        with self.lock:
-            return self._strike(arc)
-
     def _strike(self, arc: ArcSettings) -> int:
         sequence = self.welder.check_arc_on(self.tcp_pose(), arc.wire_feed_mm_s,
                                             arc.current_a, arc.voltage_v)
@@ -326,7 +299,6 @@ class CellWorld:
             self._cycles_since_deposit = 0
         self._arc = arc
         self._touching = False          # the touch input is dead under the arc
-        self._state_due = True
         return sequence
 
     def _apply_outputs(self, outputs: WelderOutputs) -> None:
@@ -337,40 +309,25 @@ class CellWorld:
         if outputs.arc_on and not previous.arc_on:
             try:
                 self._strike(arc)
-                self._io_arc = True
             except ArcRefusedError as exc:
                 self._pending_messages.append(f'arc on output: {exc}')
-        elif outputs.arc_on and self._io_arc and self._arc is not None and arc != self._arc:
+        elif outputs.arc_on and self._arc is not None and arc != self._arc:
             self._arc = arc                 # the set-points followed while it burns
-            self._state_due = True
         elif not outputs.arc_on and previous.arc_on:
-            if self._io_arc and self._stop_arc(None):
-                self._deposits_changed = True       # no service call to publish the bead
-            self._io_arc = False
+            self._stop_arc(None)
         if outputs.touch_sense != previous.touch_sense:
             self._touch_sensing = outputs.touch_sense
             self._touching = outputs.touch_sense and self._arc is None and \
                 self.welder.touching(self.tcp_pose())
-            self._state_due = True
 
-    def arc_off(self) -> bool:
-        """Stop the arc; the metal melted since the last deposit step goes in. True if it burned."""
-        with self.lock:
-            return self._stop_arc(None)
+    def drop_arc(self, reason: str) -> bool:
+        """The arc goes out now whatever the outputs say (an injected fault); True if it burned.
 
-    def set_touch_sensing(self, on: bool) -> WelderStatus:
-        """Switch the touch-sensing input; returns the state at the TCP now.
-
-        Raises:
-            ArcRefusedError: Switching on before any cycle ran.
+        The arc-on output stays as it is: the power source strikes again only on
+        its next rising edge.
         """
         with self.lock:
-            # the TCP first: a refused switch-on leaves the input off
-            touching = bool(on) and self._arc is None and self.welder.touching(self.tcp_pose())
-            self._touch_sensing = bool(on)
-            self._touching = touching
-            self._state_due = True
-            return self._status()
+            return self._stop_arc(reason)
 
     def status(self) -> WelderStatus:
         """The welder's state now."""
@@ -399,11 +356,10 @@ class CellWorld:
         if self._arc is None:             # it broke in that last step
             return True
         self._arc = None
-        self._io_arc = False
-        self._state_due = True
+        if self._touch_sensing:           # the touch input lives again without the arc
+            self._touching = self.welder.touching(self.tcp_pose())
+        self._deposits_changed = True     # the node publishes the bead from the cycle
         if reason:
-            # a bead the graph did not end: the node publishes it from the cycle
-            self._deposits_changed = True
             self._pending_messages.append(reason)
         return True
 
@@ -508,6 +464,7 @@ class WiredCell:
         self.channels = channels
         self._fields = channels.output_fields if channels is not None else ()
         self._values: tuple | None = None
+        self._inputs: WelderInputs | None = None     # as the robot's datagrams carry them
 
     def sample(self, robot, sim_time_s: float) -> CycleEvents | None:
         """Step the world for the datagram ``robot`` is about to send (a weld_sim.rsi_robot.RsiRobot).
@@ -523,8 +480,8 @@ class WiredCell:
             if values != self._values:
                 self._values = values
                 outputs = channels.decode_outputs(received)
-        inputs = world.inputs
         events = world.cycle(sim_time_s, robot.rotation, robot.position_mm, robot.moved, outputs)
-        if channels is not None and world.inputs is not inputs:
-            robot.set_inputs(channels.encode_inputs(world.inputs))
+        if channels is not None and world.inputs is not self._inputs:
+            self._inputs = world.inputs
+            robot.set_inputs(channels.encode_inputs(self._inputs))
         return events

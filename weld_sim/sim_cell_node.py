@@ -20,19 +20,19 @@ between motions last what they would on a real cell.
 
 Interfaces (as the real devices and their drivers offer them):
     UDP: RSI to the bridge (``rsi_config``: the controller's RSI_EthernetConfig.xml),
-         with the welder's I/O in its fields (``welder.io_file``)
+         with the welder's I/O in its fields (``welder.io_file``): the power source is
+         switched and read only there, as on a real cell (``welder_io`` serves the
+         welder's interface over the bridge)
     topic ``/clock`` (rosgraph_msgs/Clock, fast mode, every ``clock_every_n_cycles``)
     topic ``/scancontrol_pointcloud`` (sensor_msgs/PointCloud2, the scanCONTROL driver's)
     service ``/scancontrol/profile_transfer`` (std_srvs/SetBool)
     topic ``/camera/image_raw``, ``/camera/camera_info`` (the NOMINAL intrinsics)
     service ``/camera/trigger`` (std_srvs/Trigger: one frame, answered once published)
-    topic ``/welder/state`` (weld_interfaces/WelderState)
-    service ``/welder/set_arc`` (weld_interfaces/SetArc)
-    service ``/welder/touch_sensing`` (std_srvs/SetBool)
 For the record, tests and benchmarks (never read by the algorithms):
     topic ``/sim/ground_truth``, ``/sim/deposits`` (std_msgs/String JSON, latched)
     topic ``/sim/tcp_pose_true`` (geometry_msgs/PoseStamped, every ``pose_every_n_cycles``)
     topic ``/sim/rsi_status`` (std_msgs/String JSON, latched), service ``/sim/rsi_reset``
+    service ``/sim/drop_arc`` (std_srvs/Trigger): an injected fault, the arc goes out now
 """
 
 from __future__ import annotations
@@ -60,18 +60,15 @@ from weld_core.conversions import (array_to_image, intrinsics_to_camera_info,
 from weld_core.errors import WeldError
 from weld_core.node_runner import run_node
 from weld_core.qos import (CLOCK_QOS, IMAGE_QOS, LATCHED_QOS, SENSOR_QOS, STATE_QOS)
-from weld_core.units import MM_PER_M
-from weld_interfaces.msg import GrooveProfile, WelderState
-from weld_interfaces.srv import SetArc
+from weld_interfaces.msg import GrooveProfile
 from weld_rsi_bridge.conversions import frame_to_stamped
 from weld_rsi_bridge.protocol import load_rsi_config
 from weld_rsi_bridge.welder_channels import WelderChannels, load_welder_channels
 from weld_sim.calibration import camera_from_dict, config_dir, read_yaml
 from weld_sim.camera_model import CameraSpec
-from weld_sim.cell_world import (ArcSettings, CellSettings, CellWorld, CycleEvents,
-                                 FrameCapture, FrameRequest, WelderStatus, WiredCell)
+from weld_sim.cell_world import (CellSettings, CellWorld, CycleEvents, FrameCapture,
+                                 FrameRequest, WiredCell)
 from weld_sim.conversions import deposits_to_msg, ground_truth_to_msg
-from weld_sim.errors import ArcRefusedError
 from weld_sim.node_common import start_sim_node
 from weld_sim.pacing import AnsweredStream, PaceGate
 from weld_sim.params import Param
@@ -177,11 +174,9 @@ def _parameters() -> list[Param]:
               'farther than this from the work, mm', 1.0, 100.0, read_only=True),
         Param('welder.deposit_every_n_cycles', 10, 'A deposit step every N RSI cycles while '
               'the arc burns', 1, 1000, read_only=True),
-        Param('welder.state_every_n_cycles', 25, '/welder/state every N RSI cycles (and at '
-              'once when the touch input or the arc changes)', 1, 100000, read_only=True),
         Param('welder.io_file', str(config_dir() / 'cell' / 'welder_io.yaml'), 'Which RSI '
               'fields carry the welder\'s signals (weld_rsi_bridge.welder_channels; empty: '
-              'the welder has no I/O, only its services)', read_only=True),
+              'the welder has no I/O: it never strikes)', read_only=True),
     ]
 
 
@@ -224,15 +219,13 @@ class SimCellNode(Node):
                                                 qos_overriding_options=overridable)
         self._info_pub = self.create_publisher(CameraInfo, '/camera/camera_info', IMAGE_QOS,
                                                qos_overriding_options=overridable)
-        self._welder_pub = self.create_publisher(WelderState, '/welder/state', STATE_QOS)
         self._deposit_pub = self.create_publisher(String, '/sim/deposits', LATCHED_QOS)
         self._truth_pub = self.create_publisher(String, '/sim/ground_truth', LATCHED_QOS)
 
         # the services act at the latest cycle under the world's lock and return at
         # once; the trigger waits for its frame in a coroutine of its own group
         self.create_service(Trigger, '/sim/rsi_reset', self._on_reset)
-        self.create_service(SetArc, '/welder/set_arc', self._on_set_arc)
-        self.create_service(SetBool, '/welder/touch_sensing', self._on_touch_sensing)
+        self.create_service(Trigger, '/sim/drop_arc', self._on_drop_arc)
         self.create_service(SetBool, '/scancontrol/profile_transfer', self._on_transfer)
         self.create_service(Trigger, '/camera/trigger', self._on_trigger,
                             callback_group=MutuallyExclusiveCallbackGroup())
@@ -293,7 +286,6 @@ class SimCellNode(Node):
             cycle_s=cycle_s, profile_rate_hz=p['profiler.rate_hz'],
             camera_rate_hz=p['camera.rate_hz'],
             deposit_every_n_cycles=p['welder.deposit_every_n_cycles'],
-            state_every_n_cycles=p['welder.state_every_n_cycles'],
             arc_break_distance_mm=p['welder.arc_break_distance_mm'])
         world = CellWorld(
             scene, truth, seed, settings,
@@ -350,8 +342,6 @@ class SimCellNode(Node):
                 self._profile_frame, profile.intensity))
             if self._consumer_present:
                 self._profile_pace.published(sample.sim_time_s, self._world.profile_period_s)
-        if events.welder is not None:
-            self._publish_welder(events.welder)
         if events.frame is not None:
             if self._fast:
                 self._camera_pace.published(events.frame[0].sim_time_s, 0.0)
@@ -360,16 +350,6 @@ class SimCellNode(Node):
             self.get_logger().warning(message)
         if events.deposits_changed:
             self._publish_deposits()
-
-    def _publish_welder(self, status: WelderStatus) -> None:
-        arc = status.arc
-        msg = WelderState(touching=status.touching, arc_on=arc is not None,
-                          wire_feed_speed=arc.wire_feed_mm_s / MM_PER_M if arc else 0.0,
-                          current=arc.current_a if arc else 0.0,
-                          voltage=arc.voltage_v if arc else 0.0)
-        msg.header.stamp = seconds_to_stamp(status.sim_time_s)
-        msg.header.frame_id = 'tcp'
-        self._welder_pub.publish(msg)
 
     def _publish_deposits(self) -> None:
         world = self._world
@@ -433,40 +413,10 @@ class SimCellNode(Node):
 
     # --- welder -------------------------------------------------------------------------
 
-    def _on_set_arc(self, request: SetArc.Request, response: SetArc.Response):
-        if not request.arc_on:
-            self._world.arc_off()
-            self._publish_welder(self._world.status())
-            self._publish_deposits()      # the pass's whole bead, before the next scan
-            response.success, response.message = True, 'arc off'
-            return response
-        arc = ArcSettings(request.wire_feed_speed * MM_PER_M, request.current, request.voltage)
-        try:
-            sequence = self._world.arc_on(arc)
-        except ArcRefusedError as exc:
-            return self._refuse(response, f'arc refused: {exc}')
-        self._publish_welder(self._world.status())
-        response.success = True
-        response.message = (f'arc on over joint {sequence}: {arc.wire_feed_mm_s:.1f} mm/s, '
-                            f'{arc.current_a:.0f} A, {arc.voltage_v:.1f} V')
-        self.get_logger().info(response.message)
-        return response
-
-    def _on_touch_sensing(self, request: SetBool.Request, response: SetBool.Response):
-        try:
-            status = self._world.set_touch_sensing(bool(request.data))
-        except ArcRefusedError as exc:
-            return self._refuse(response, f'touch sensing not switched on: {exc}')
-        self._publish_welder(status)
-        response.success = True
-        response.message = ('touch sensing off' if not request.data else 'touch sensing on: ' +
-                            ('touching' if status.touching else 'not touching'))
-        return response
-
-    def _refuse(self, response, message: str):
-        """Answer a request with success=false and the reason (logged)."""
-        response.success, response.message = False, message
-        self.get_logger().warning(message)
+    def _on_drop_arc(self, _request, response: Trigger.Response) -> Trigger.Response:
+        burned = self._world.drop_arc('arc dropped: an injected fault')
+        response.success = burned
+        response.message = 'arc dropped' if burned else 'no arc burns'
         return response
 
     # --- controller -----------------------------------------------------------------------

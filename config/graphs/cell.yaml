@@ -1,8 +1,10 @@
 # The real cell: `weld up cell`. Device drivers that are not this package's nodes
 # run beside it: the camera driver (publishing /camera/image_raw, /camera/camera_info),
-# the scanCONTROL ROS 2 driver (/scancontrol_pointcloud, frame scancontrol) and the
-# welder interface (/welder/state, /welder/set_arc). The KUKA controller talks RSI
-# to rsi_bridge over UDP (config/rsi/controller/RSI_EthernetConfig_*.xml).
+# and the scanCONTROL ROS 2 driver (/scancontrol_pointcloud, frame scancontrol). The
+# KUKA controller talks RSI to rsi_bridge over UDP (config/rsi/controller/
+# RSI_EthernetConfig_*.xml); the power source is wired to its I/O, which the RSI
+# signal flow maps into the datagrams (config/cell/welder_io.yaml), and welder_io
+# serves the welder's interface over them.
 graph: cell
 description: real cell (KUKA over RSI, camera and scanCONTROL drivers), wall-clock time
 parameters:
@@ -11,7 +13,8 @@ env:
   RCUTILS_COLORIZED_OUTPUT: '0'
 ready:
   topics: [/rsi/state]
-  services: [/localization/localize, /angle_compensation/compensate, /planner/plan]
+  services: [/localization/localize, /angle_compensation/compensate, /planner/plan,
+             /welder/set_arc]
   actions: [/rsi/move_linear, /touch_sensing/touch_sense, /sequencer/run_job]
 nodes:
   - name: rsi_bridge
@@ -21,6 +24,9 @@ nodes:
       correction_mode: relative
       robot_ip: ''               # set to the controller's address: -p rsi_bridge.robot_ip:=...
       welder_io_file: $(config)/cell/welder_io.yaml   # the welder's signals in the RSI fields
+    required: true
+  - name: welder_io                # the welder's interface over the bridge's I/O
+    executable: welder_io
     required: true
   - name: qr_localizer
     executable: qr_localizer

@@ -49,6 +49,11 @@ nodes:
       # a silence of the link in wall time, not a loss
       watchdog_ms: 1000
     required: true
+  - name: welder_io                # the welder's interface over the bridge's I/O
+    executable: welder_io
+    parameters:
+      use_sim_time: false         # it times by the I/O's RSI stamps, no /clock needed
+    required: true
   - name: qr_localizer
     executable: qr_localizer
     parameters:
