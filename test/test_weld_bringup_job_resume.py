@@ -5,12 +5,14 @@ process) welds the short joint. While its second pass welds, the test puts the
 arc out (``/sim/drop_arc``, an injected fault; the arc-on output stays on):
 the bridge's RSI loop sees the arc-established input drop, stops the path on a
 ramp with the arc off, the sequencer retracts and the job ends with the joint
-failed after one pass. A resume (RunJob ``resume``) re-scans the joint's fill,
+failed after one pass. A resume (RunJob ``resume``) finishes the interrupted
+pass from a little back of where it stopped, re-scans the joint's fill,
 re-plans what is left and welds it: the joint is then full (the simulation's
 truth).
 """
 
 import json
+import re
 import threading
 import time
 
@@ -104,6 +106,11 @@ def test_an_arc_dropped_mid_pass_stops_the_pass_and_a_resume_completes_the_joint
             assert record.success and record.passes_completed == record.passes_planned > 1
             print(f'{planned_before} passes planned before the fault, '
                   f'{record.passes_planned} after the resume')
+            # the interrupted pass was finished first, from a little back of where it stopped
+            restart = [line for line in lines if 'pass 2 from' in line]
+            assert restart, '\n'.join(lines[-20:])
+            from_mm, stopped_mm = (float(v) for v in re.findall(r'(\d+) mm', restart[0])[:2])
+            assert from_mm == max(0.0, stopped_mm - 10.0)
             # the joint is full where it was welded (the simulation's truth)
             assert wait_for(lambda: watch.truth is not None and
                             watch.truth['fill'][0]['fill_fraction_welded_median'] >= 1.0, 30.0), \

@@ -16,6 +16,7 @@ ends the job.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import threading
 import time
@@ -40,7 +41,7 @@ from weld_core.node_runner import run_node
 from weld_core.parameters import Param, declare
 from weld_core.qos import RECORD_QOS, STATE_QOS
 from weld_interfaces.action import MoveLinear, RunJob, ScanSeam, TouchSense
-from weld_interfaces.msg import JobStatus, JointResult, RobotState
+from weld_interfaces.msg import JobStatus, JointResult, RobotState, WeldSchedule
 from weld_interfaces.srv import Compensate, Localize, PlanSchedule, SetArc
 from weld_localization.torch_pose import TorchPoseParameters, approach_poses
 
@@ -73,6 +74,9 @@ class Sequencer(Node):
                                'the joint.'),
         'max_joint_length_mm': (520.0, 50.0, 2000.0, 'Length searched for the joint end, mm.'),
         'weave_frequency_hz': (1.0, 0.1, 10.0, 'Weave frequency of weaving passes, Hz.'),
+        'restart_overlap_mm': (10.0, 0.0, 50.0,
+                               'A pass interrupted by a fault is restarted this far back of '
+                               'where it stopped, over its own crater, mm.'),
         'run_in_mm': (5.0, 0.0, 20.0,
                       'Each pass starts and ends this far inside the measured seam ends, mm.'),
         'touch_standoff_mm': (15.0, 2.0, 60.0,
@@ -144,6 +148,7 @@ class Sequencer(Node):
         # resume goes on from
         self._records: dict[int, JointResult] = {}
         self._stopped_in: int | None = None
+        self._interrupted: dict[int, _Interrupted] = {}     # by joint sequence
         self.create_timer(0.5, self._publish_status, callback_group=self._group)
         self.get_logger().info('sequencer ready: action /sequencer/run_job')
 
@@ -413,6 +418,7 @@ class Sequencer(Node):
         if earlier is not None:
             self._resume_joint(index, count, marker, procedure_file, settings, record, earlier)
             return
+        self._interrupted.pop(sequence, None)        # welded from its start, this time
         self._set_status(JobState.TOUCH_SENSING, f'joint {sequence}: initial torch pose',
                          joint_sequence=sequence, pass_index=0, pass_count=0,
                          progress=job_progress(index, count, 0, 0))
@@ -494,6 +500,33 @@ class Sequencer(Node):
                          progress=job_progress(index, count, 0, 0))
         # from wherever the last job left the torch, over the joint as a joint's start is
         self._move_to(self._approach_poses(marker, settings)[0], settings)
+        interrupted = self._interrupted.pop(sequence, None)
+        if interrupted is not None:
+            # the interrupted pass first, from a little back of where it stopped
+            weld_pass = interrupted.weld_pass
+            from_mm = max(0.0, interrupted.done_mm -
+                          self.get_parameter('restart_overlap_mm').value)
+            self._set_status(JobState.WELDING, f'joint {sequence}: pass {done + 1} from '
+                             f'{from_mm:.0f} mm (stopped at {interrupted.done_mm:.0f} mm)',
+                             pass_index=done + 1, pass_count=done + 1 + len(interrupted.rest))
+            try:
+                record.arc_time += self._weld_pass(seam_frame, marker, weld_pass, settings,
+                                                   from_mm)
+            except _PassStopped as stopped:
+                self._interrupted[sequence] = dataclasses.replace(
+                    interrupted, done_mm=max(interrupted.done_mm, stopped.done_mm))
+                raise stopped.error from None
+            done += 1
+            self._passes_completed += 1
+            record.passes_completed = done
+            record.message = f'{done} pass(es) welded'
+            self._publish_record(record)
+            if interrupted.in_cap:
+                # a cap once begun is welded as planned: no groove left to measure
+                schedule = WeldSchedule(passes=list(interrupted.rest))
+                self._weld_passes(index, count, marker, seam_frame, length_mm, earlier.groove,
+                                  schedule, done, procedure_file, settings, record)
+                return
         # no current plan to fall back on: a failed re-scan or re-plan ends the joint
         schedule = self._replan(index, count, sequence, seam_frame, length_mm, earlier.groove,
                                 done, done, procedure_file, settings)
@@ -532,13 +565,19 @@ class Sequencer(Node):
                              f'{weld_pass.layer}, pass {weld_pass.pass_in_layer})',
                              pass_index=done + 1, pass_count=total,
                              progress=job_progress(index, count, done, total))
-            record.arc_time += self._weld_pass(seam_frame, marker, weld_pass, settings)
+            cap_layer = max(p.layer for p in schedule.passes)
+            try:
+                record.arc_time += self._weld_pass(seam_frame, marker, weld_pass, settings)
+            except _PassStopped as stopped:
+                # what a resume needs to finish the pass and go on
+                self._interrupted[sequence] = _Interrupted(
+                    weld_pass, stopped.done_mm, tuple(passes), weld_pass.layer == cap_layer)
+                raise stopped.error from None
             done += 1
             self._passes_completed += 1
             record.passes_completed = done
             record.message = f'{done} pass(es) welded'
             self._publish_record(record)
-            cap_layer = max(p.layer for p in schedule.passes)
             if weld_pass.rescan_after and passes and (passes[0].layer < cap_layer
                                                       or passes[0].pass_in_layer == 1):
                 # re-plan up to the start of the cap; a cap once begun is welded as
@@ -612,26 +651,45 @@ class Sequencer(Node):
             raise JobError(JobState.PLANNING, 'the planner returned no passes')
         return response.schedule
 
-    def _weld_pass(self, seam_frame: Pose, marker: Pose, weld_pass, settings: JobSettings) -> float:
+    def _weld_pass(self, seam_frame: Pose, marker: Pose, weld_pass, settings: JobSettings,
+                   from_mm: float = 0.0) -> float:
+        """Weld one pass (from ``from_mm`` along it: the rest of an interrupted one).
+
+        Returns:
+            The arc time, s.
+
+        Raises:
+            _PassStopped: The move that welds failed (its JobError and how far it got).
+        """
         # strike and stop the arc a little inside the joint: the measured ends are
         # good to a millimetre or so, and there are no run-on or run-off tabs
         run_in = self.get_parameter('run_in_mm').value
-        start = seam_frame @ translate_in_frame(msg_to_pose(weld_pass.start_pose), Pose(),
-                                                np.array([0.0, run_in, 0.0]))
+        pass_start = seam_frame @ translate_in_frame(msg_to_pose(weld_pass.start_pose), Pose(),
+                                                     np.array([0.0, run_in, 0.0]))
         end = seam_frame @ translate_in_frame(msg_to_pose(weld_pass.end_pose), Pose(),
                                               np.array([0.0, -run_in, 0.0]))
+        line = end.position_mm - pass_start.position_mm
+        length_mm = float(np.linalg.norm(line))
+        along = line / length_mm
+        start = Pose(pass_start.position_mm + along * min(from_mm, 0.9 * length_mm),
+                     pass_start.quaternion_xyzw)
         approach = along_wire(start, -settings.retract_mm)
         self._move_to(above(approach, seam_frame, settings.clearance_mm), settings)
         self._move_to(approach, settings)
         self._move_to(start, settings)
         # the bridge strikes the arc in the pass's first RSI cycle, starts the path
         # once the welder reports it established and stops it in the last cycle
-        result = self._move_to(end, settings, speed_mm_s=weld_pass.travel_speed / MM,
-                               weave_width_mm=weld_pass.weave_width / MM,
-                               weave_frequency_hz=weld_pass.weave_frequency or
-                               settings.weave_frequency_hz,
-                               weave_axis=seam_frame.rotation[:, 0], state=JobState.WELDING,
-                               arc=weld_pass)
+        try:
+            result = self._move_to(end, settings, speed_mm_s=weld_pass.travel_speed / MM,
+                                   weave_width_mm=weld_pass.weave_width / MM,
+                                   weave_frequency_hz=weld_pass.weave_frequency or
+                                   settings.weave_frequency_hz,
+                                   weave_axis=seam_frame.rotation[:, 0], state=JobState.WELDING,
+                                   arc=weld_pass)
+        except JobError as error:
+            stop = self._last_final_pose        # where the move stopped
+            done_mm = float(np.dot(stop.position_mm - pass_start.position_mm, along))
+            raise _PassStopped(error, min(max(done_mm, 0.0), length_mm)) from None
         arc_time_s = stamp_to_seconds(result.finished) - stamp_to_seconds(result.started)
         self._set_status(JobState.RETRACTING)
         retract = along_wire(end, -settings.retract_mm)
@@ -790,11 +848,33 @@ class Sequencer(Node):
                                       z=float(weave_axis[2]))
         step = state or JobState(self._status.state)
         result = self._action(self._move, goal, 'move_linear', step, timeout_s=600.0)
+        if result.final_pose.header.frame_id:
+            # where the robot is now, also after a failed move (the safe state retracts
+            # from there)
+            self._last_final_pose = msg_to_pose(result.final_pose.pose)
         if not result.success:
             raise JobError(step, f'move failed: {result.message}',
                            joint_fatal=not self._robot_connected)
-        self._last_final_pose = msg_to_pose(result.final_pose.pose)
         return result
+
+
+@dataclasses.dataclass(frozen=True)
+class _Interrupted:
+    """A pass a fault stopped: where, and what the plan had after it."""
+
+    weld_pass: object           # weld_interfaces/WeldPass
+    done_mm: float              # welded along the pass before it stopped
+    rest: tuple                 # the plan's passes after it
+    in_cap: bool                # it was a pass of the cap layer
+
+
+class _PassStopped(Exception):
+    """The move that welds a pass failed: its JobError and how far along the pass it got."""
+
+    def __init__(self, error: JobError, done_mm: float) -> None:
+        super().__init__(str(error))
+        self.error = error
+        self.done_mm = done_mm
 
 
 def _with_fill(empty_groove, rescan):
