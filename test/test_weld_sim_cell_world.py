@@ -716,3 +716,24 @@ def test_the_outputs_strike_and_stop_the_arc_and_the_inputs_report_it(scene, tru
     assert world.inputs.wire_touch
     world.cycle(drive.next_time_s, plate.rotation, plate.position_mm, False, off)
     assert not world.inputs.wire_touch
+
+
+def test_each_trigger_instant_gives_one_profile_whatever_the_rounding_of_sim_time(
+        scene, truth, joint):
+    # sim time as a running float sum from 0 drifts: 160 s on, a trigger instant computed
+    # from it fell a hair before its cycle, and the same profile came again a cycle later.
+    # Every profile of the motion once, one period apart.
+    world = make_world(scene, truth, profile_rate_hz=25.0)
+    world.set_transfer(True)
+    t = 0.0
+    for _ in range(40025):
+        t += CYCLE_S
+    stamps = []
+    for k in range(12000):
+        pose = tcp_at(joint, 0.0, 20.0 + 0.005 * k, 3.0)
+        events = world.cycle(t, pose.rotation, pose.position_mm, True)
+        if events is not None and events.profile is not None:
+            stamps.append(t)
+        t += CYCLE_S
+    assert len(stamps) == 1200
+    assert np.allclose(np.diff(stamps), 0.04, atol=1e-6)

@@ -250,3 +250,15 @@ def test_kinematic_model_round_trip(target):
     r, p = forward_kinematics(model, joints)
     assert np.allclose(p, target[:3], atol=1e-6) and np.allclose(r, rotation, atol=1e-9)
     assert inverse_kinematics(model, rotation, np.array([2000.0, 0.0, 0.0])) is None
+
+
+def test_sim_time_is_the_cycle_count_not_a_running_sum():
+    # a running sum of 4 ms steps drifts from the count (by ~1e-11 s after 160 s):
+    # the cycle's sim time is the same whatever came before it
+    config = load_rsi_config(REPO_ROOT / 'config' / 'rsi' / 'sim' /
+                             'RSI_EthernetConfig_relative.xml')
+    robot = RsiRobot(config, (350.0, 200.0, 150.0, 0.0, 90.0, 0.0), start_time_s=1.0)
+    assert robot.sim_time_s == 1.0
+    for _ in range(40025):
+        robot.end_cycle()
+    assert robot.sim_time_s == 1.0 + 40025 * 0.004

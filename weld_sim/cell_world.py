@@ -402,6 +402,8 @@ class CellWorld:
     def _take_profile(self, sim_time_s: float) -> ProfileSample:
         index = self._next_profile
         self._skip_past(sim_time_s)
+        # each trigger instant once, however the instants round
+        self._next_profile = max(self._next_profile, index + 1)
         sensor = self.tcp_pose() @ self.truth.hand_laser
         profile = self.profiler.render(
             sensor, self.welder.deposits,

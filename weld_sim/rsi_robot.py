@@ -177,7 +177,8 @@ class RsiRobot:
                  cycle_s: float = 0.004, timeout_cycles: int = 100,
                  limits: CorrectionLimits | None = None, ipoc_start: int = 435413237,
                  stop_key: str = 'Stop', model: KinematicModel | None = None,
-                 joints_every_n_cycles: int = 1, input_fields: tuple[str, ...] = ()):
+                 joints_every_n_cycles: int = 1, input_fields: tuple[str, ...] = (),
+                 start_time_s: float = 0.0):
         """Set up the controller (RSI active, at ``start_frame``).
 
         Args:
@@ -195,6 +196,7 @@ class RsiRobot:
                 always exact).
             input_fields: SEND fields wired to the cell's I/O (the welder's
                 inputs), written by :meth:`set_inputs`.
+            start_time_s: Sim time of the first cycle, s.
 
         Raises:
             SimRobotError: Bad mode, cycle or timeout, or RECEIVE without RKorr.
@@ -228,7 +230,8 @@ class RsiRobot:
         self._sen_groups = [(key, i + 1) for i, key in enumerate(sen.keys) if key in holdon]
         self._sen_ipoc_group = len(sen.keys) + 1
         self.ipoc = int(ipoc_start)
-        self.sim_time_s = 0.0
+        self.start_time_s = float(start_time_s)
+        self.sim_time_s = self.start_time_s
         self.cycles = 0
         self.moved = True            # whether the last cycle moved the TCP (the first: unknown)
         self._reply: dict | None = None
@@ -396,7 +399,9 @@ class RsiRobot:
         self._reply = None
         self.ipoc += self.cycle_ms
         self.cycles += 1
-        self.sim_time_s += self.cycle_s
+        # from the count, not a running sum: a sum's rounding grows with the sim time
+        # before it, and a device's trigger would then fall on other cycles
+        self.sim_time_s = self.start_time_s + self.cycles * self.cycle_s
 
     def _stop(self, reason: str) -> None:
         self.active = False

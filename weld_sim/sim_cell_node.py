@@ -307,8 +307,8 @@ class SimCellNode(Node):
                          p['timeout_cycles'], limits, ipoc_start=ipoc_start,
                          model=KinematicModel(tool_x_mm=p['tool_x_mm']),
                          joints_every_n_cycles=p['joints_every_n_cycles'],
-                         input_fields=channels.input_fields if channels else ())
-        robot.sim_time_s = p['sim_start_time_s']
+                         input_fields=channels.input_fields if channels else (),
+                         start_time_s=p['sim_start_time_s'])
         return world, robot, config
 
     # --- the clock: the controller's thread, once per cycle ---------------------------
