@@ -13,6 +13,8 @@ truth).
 
 import json
 import re
+import subprocess
+import sys
 import threading
 import time
 
@@ -97,10 +99,14 @@ def test_an_arc_dropped_mid_pass_stops_the_pass_and_a_resume_completes_the_joint
             assert wait_for(lambda: not watch.welder.arc_on, 10.0)
             planned_before = record.passes_planned
 
-            # the resume: the joint's fill re-scanned, the rest re-planned and welded
-            resumed = start_job(node, RunJob.Goal(resume=True), lines.append)
-            assert resumed.done.wait(1500.0), '\n'.join(lines[-20:])
-            assert resumed.result.success, resumed.result.message
+            # the resume, as the operator runs it: the interrupted pass finished, the
+            # joint's fill re-scanned, the rest re-planned and welded
+            run = subprocess.run([sys.executable, '-m', 'weld_bringup.cli', 'job', 'run',
+                                  '--resume'], env=child_env(), capture_output=True, text=True,
+                                 timeout=1500)
+            lines = run.stdout.splitlines()
+            assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+            assert lines[-1].startswith('weld job run: 1 joint(s) welded'), lines[-1]
             assert any('resuming after 1 pass(es)' in line for line in lines)
             record = watch.records[-1]
             assert record.success and record.passes_completed == record.passes_planned > 1
@@ -110,7 +116,7 @@ def test_an_arc_dropped_mid_pass_stops_the_pass_and_a_resume_completes_the_joint
             restart = [line for line in lines if 'pass 2 from' in line]
             assert restart, '\n'.join(lines[-20:])
             from_mm, stopped_mm = (float(v) for v in re.findall(r'(\d+) mm', restart[0])[:2])
-            assert from_mm == max(0.0, stopped_mm - 10.0)
+            assert abs(from_mm - max(0.0, stopped_mm - 10.0)) <= 1.0      # printed to 1 mm
             # the joint is full where it was welded (the simulation's truth)
             assert wait_for(lambda: watch.truth is not None and
                             watch.truth['fill'][0]['fill_fraction_welded_median'] >= 1.0, 30.0), \

@@ -151,15 +151,22 @@ def test_symmetric_board_is_refused_for_hand_eye(hand_eye_set, capsys):
 
 def test_weak_and_degenerate_motion_from_images(renderer, tmp_path, capsys):
     rng = np.random.default_rng(5)
-    # six views within a few degrees of each other: calibrates, with warnings
+    # six views within a few degrees of each other: the motion warnings, and a result
+    # whose residual (tens of mm) refuses it, with the figure; --force writes it anyway
     weak = [tcp_for(p) for p in viewing_camera_poses(TARGET, 6, rng, max_tilt_deg=5.0,
                                                      max_roll_deg=4.0, camera=CAMERA)]
     poses_file = write_hand_eye_dataset(tmp_path / 'weak', renderer, TRUTH.hand_eye, weak, rng)
     camera_file = tmp_path / 'camera_info.yaml'
     write_camera_info(camera_file, CameraCalibration(CAMERA.camera_matrix, CAMERA.dist_coeffs,
                                                      CAMERA.size))
-    code, _, stderr = run_cli(hand_eye_args(poses_file, camera_file), capsys)
-    assert code == 0
+    weak_out = tmp_path / 'weak_hand_eye.yaml'
+    code, _, stderr = run_cli(hand_eye_args(poses_file, camera_file, '--out', str(weak_out)),
+                              capsys)
+    assert code == 2 and not weak_out.exists()
+    assert re.search(r'refused, nothing written: residual over pose pairs \d+\.\d\d mm', stderr)
+    code, _, stderr = run_cli(hand_eye_args(poses_file, camera_file, '--out', str(weak_out),
+                                            '--force'), capsys)
+    assert code == 0 and weak_out.exists()
     assert 'warning: only 6 poses' in stderr
     assert 'warning: little rotation between poses' in stderr
     # the camera only translated: the rotation is not observable, nothing is written

@@ -35,24 +35,14 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 def cmd_job_run(args: argparse.Namespace) -> int:
     """Send a job to the sequencer of the graph that is up, print its progress, wait for its end."""
-    import threading
-
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-
     from weld_bringup.job_client import start_job
+    from weld_core.node_runner import client_node
     from weld_interfaces.action import RunJob
 
     if args.wps and not Path(args.wps).is_file():
         print(f'weld job run: error: procedure file {args.wps} does not exist')
         return 2
-    context = rclpy.context.Context()
-    rclpy.init(context=context)
-    executor = SingleThreadedExecutor(context=context)
-    try:
-        node = rclpy.create_node('weld_job', context=context)
-        executor.add_node(node)
-        threading.Thread(target=executor.spin, daemon=True).start()
+    with client_node('weld_job') as node:
         goal = RunJob.Goal(first_joint=args.first_joint, resume=args.resume,
                            procedure_file=args.wps or '')
         job = start_job(node, goal, print, server_timeout_s=args.server_timeout)
@@ -66,14 +56,11 @@ def cmd_job_run(args: argparse.Namespace) -> int:
                 job.cancel(print)
         except KeyboardInterrupt:
             job.cancel(print)
-        if job.result is None:
-            print(f'weld job run: {job.error or "no result"}')
-            return 1
-        print(f'weld job run: {job.result.message}')
-        return 0 if job.result.success else 1
-    finally:
-        executor.shutdown()
-        rclpy.try_shutdown(context=context)
+    if job.result is None:
+        print(f'weld job run: {job.error or "no result"}')
+        return 1
+    print(f'weld job run: {job.result.message}')
+    return 0 if job.result.success else 1
 
 
 def cmd_report(args: argparse.Namespace) -> int:

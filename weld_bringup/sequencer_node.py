@@ -503,24 +503,13 @@ class Sequencer(Node):
         interrupted = self._interrupted.pop(sequence, None)
         if interrupted is not None:
             # the interrupted pass first, from a little back of where it stopped
-            weld_pass = interrupted.weld_pass
             from_mm = max(0.0, interrupted.done_mm -
                           self.get_parameter('restart_overlap_mm').value)
             self._set_status(JobState.WELDING, f'joint {sequence}: pass {done + 1} from '
                              f'{from_mm:.0f} mm (stopped at {interrupted.done_mm:.0f} mm)',
                              pass_index=done + 1, pass_count=done + 1 + len(interrupted.rest))
-            try:
-                record.arc_time += self._weld_pass(seam_frame, marker, weld_pass, settings,
-                                                   from_mm)
-            except _PassStopped as stopped:
-                self._interrupted[sequence] = dataclasses.replace(
-                    interrupted, done_mm=max(interrupted.done_mm, stopped.done_mm))
-                raise stopped.error from None
-            done += 1
-            self._passes_completed += 1
-            record.passes_completed = done
-            record.message = f'{done} pass(es) welded'
-            self._publish_record(record)
+            self._weld_and_count(record, seam_frame, marker, settings, interrupted, from_mm)
+            done = record.passes_completed
             if interrupted.in_cap:
                 # a cap once begun is welded as planned: no groove left to measure
                 schedule = WeldSchedule(passes=list(interrupted.rest))
@@ -566,18 +555,9 @@ class Sequencer(Node):
                              pass_index=done + 1, pass_count=total,
                              progress=job_progress(index, count, done, total))
             cap_layer = max(p.layer for p in schedule.passes)
-            try:
-                record.arc_time += self._weld_pass(seam_frame, marker, weld_pass, settings)
-            except _PassStopped as stopped:
-                # what a resume needs to finish the pass and go on
-                self._interrupted[sequence] = _Interrupted(
-                    weld_pass, stopped.done_mm, tuple(passes), weld_pass.layer == cap_layer)
-                raise stopped.error from None
-            done += 1
-            self._passes_completed += 1
-            record.passes_completed = done
-            record.message = f'{done} pass(es) welded'
-            self._publish_record(record)
+            self._weld_and_count(record, seam_frame, marker, settings, _Interrupted(
+                weld_pass, 0.0, tuple(passes), weld_pass.layer == cap_layer))
+            done = record.passes_completed
             if weld_pass.rescan_after and passes and (passes[0].layer < cap_layer
                                                       or passes[0].pass_in_layer == 1):
                 # re-plan up to the start of the cap; a cap once begun is welded as
@@ -650,6 +630,26 @@ class Sequencer(Node):
         if not response.schedule.passes and completed == 0:
             raise JobError(JobState.PLANNING, 'the planner returned no passes')
         return response.schedule
+
+    def _weld_and_count(self, record: JointResult, seam_frame: Pose, marker: Pose,
+                        settings: JobSettings, pending: _Interrupted,
+                        from_mm: float = 0.0) -> None:
+        """Weld ``pending.weld_pass`` (from ``from_mm``) and count it in the record.
+
+        Raises:
+            JobError: The pass stopped; what a resume needs to finish it is kept.
+        """
+        try:
+            record.arc_time += self._weld_pass(seam_frame, marker, pending.weld_pass, settings,
+                                               from_mm)
+        except _PassStopped as stopped:
+            self._interrupted[record.joint_sequence] = dataclasses.replace(
+                pending, done_mm=max(pending.done_mm, stopped.done_mm))
+            raise stopped.error from None
+        record.passes_completed += 1
+        self._passes_completed += 1
+        record.message = f'{record.passes_completed} pass(es) welded'
+        self._publish_record(record)
 
     def _weld_pass(self, seam_frame: Pose, marker: Pose, weld_pass, settings: JobSettings,
                    from_mm: float = 0.0) -> float:
@@ -860,10 +860,10 @@ class Sequencer(Node):
 
 @dataclasses.dataclass(frozen=True)
 class _Interrupted:
-    """A pass a fault stopped: where, and what the plan had after it."""
+    """A pass being welded, or one a fault stopped: how far it got, what the plan has after it."""
 
     weld_pass: object           # weld_interfaces/WeldPass
-    done_mm: float              # welded along the pass before it stopped
+    done_mm: float              # welded along the pass before it stopped, mm
     rest: tuple                 # the plan's passes after it
     in_cap: bool                # it was a pass of the cap layer
 

@@ -22,7 +22,9 @@ not the process, and a shutdown that races the executor's wait set (an
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import threading
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -66,3 +68,31 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None) ->
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+
+
+@contextmanager
+def client_node(name: str, **kwargs) -> Iterator[Node]:
+    """A node in an rclpy context of its own, spun on a thread, for a command-line client.
+
+    At the end the executor stops, its thread is joined and the node destroyed
+    before the context shuts down: in that order, so that no ROS thread is left
+    running when the interpreter exits (it aborts then).
+
+    Args:
+        name: The node's name.
+        kwargs: Passed to :func:`rclpy.create_node` (e.g. ``parameter_overrides``).
+    """
+    context = rclpy.context.Context()
+    rclpy.init(context=context)
+    executor = SingleThreadedExecutor(context=context)
+    node = rclpy.create_node(name, context=context, **kwargs)
+    executor.add_node(node)
+    spinner = threading.Thread(target=executor.spin, name=f'{name}_spin', daemon=True)
+    spinner.start()
+    try:
+        yield node
+    finally:
+        executor.shutdown()
+        spinner.join(timeout=5.0)
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)

@@ -259,3 +259,19 @@ def read_camera_info(path: str | os.PathLike) -> CameraCalibration:
         raise CalibrationError(f'{str(path)!r}: focal lengths must be > 0')
     return CameraCalibration(camera_matrix=k, distortion=d, image_size=size,
                              camera_name=str(document.get('camera_name', 'camera')))
+
+
+#: RMS reprojection errors above which a camera calibration is warned about, and refused, px.
+CAMERA_RMS_WARN_PX = 1.0
+CAMERA_RMS_REFUSE_PX = 3.0
+
+
+def camera_verdict(calibration: CameraCalibration) -> tuple[list[str], str | None]:
+    """What the reprojection error says of the data: (warnings, the reason to refuse or None)."""
+    figure = f'RMS reprojection error {calibration.rms_px:.3f} px'
+    if calibration.rms_px > CAMERA_RMS_REFUSE_PX:
+        return [], (f'{figure}: over {CAMERA_RMS_REFUSE_PX:g} px, the corners were not found '
+                    'where a pinhole camera puts them (blur, a bent board, wrong board size)')
+    if calibration.rms_px > CAMERA_RMS_WARN_PX:
+        return [f'{figure}: over {CAMERA_RMS_WARN_PX:g} px, check the images'], None
+    return [], None

@@ -1,4 +1,4 @@
-"""``weld calibrate camera``, ``weld calibrate hand-eye`` and ``weld localize``."""
+"""``weld calibrate camera``, ``hand-eye`` and ``collect``, and ``weld localize``."""
 
 from __future__ import annotations
 
@@ -10,13 +10,31 @@ import sys
 from weld_core.errors import WeldError
 
 
+def _gate(command: str, warnings: list[str], refusal: str | None, force: bool) -> bool:
+    """Report a calibration's verdict; False when it is refused (and not forced)."""
+    for warning in warnings:
+        print(f'weld calibrate {command}: warning: {warning}', file=sys.stderr)
+    if refusal is None:
+        return True
+    if force:
+        print(f'weld calibrate {command}: warning (written anyway, --force): {refusal}',
+              file=sys.stderr)
+        return True
+    print(f'weld calibrate {command}: error: refused, nothing written: {refusal}',
+          file=sys.stderr)
+    return False
+
+
 def _camera(args: argparse.Namespace) -> int:
     from weld_localization.camera_calibration import (calibrate_camera_from_directory,
-                                                      parse_board, write_camera_info)
+                                                      camera_verdict, parse_board,
+                                                      write_camera_info)
     try:
         board = parse_board(args.board)
         calibration = calibrate_camera_from_directory(args.images, board, args.square,
                                                       args.camera_name)
+        if not _gate('camera', *camera_verdict(calibration), args.force):
+            return 2
         write_camera_info(args.out, calibration)
     except WeldError as exc:
         print(f'weld calibrate camera: error: {exc}', file=sys.stderr)
@@ -47,8 +65,8 @@ def _relative(path: str, folder: str) -> str:
 
 def _hand_eye(args: argparse.Namespace) -> int:
     from weld_localization.camera_calibration import parse_board, read_camera_info
-    from weld_localization.hand_eye import (calibrate_hand_eye, read_pose_file, resolve_records,
-                                            write_hand_eye)
+    from weld_localization.hand_eye import (calibrate_hand_eye, hand_eye_verdict, read_pose_file,
+                                            resolve_records, write_hand_eye)
     rejected: dict[str, str] = {}
     folder = os.path.dirname(os.path.abspath(args.poses))
     try:
@@ -59,6 +77,8 @@ def _hand_eye(args: argparse.Namespace) -> int:
                                                    args.max_rms_px)
         rejected = {_relative(k, folder): v for k, v in skipped.items()}
         result = calibrate_hand_eye(gripper, target, args.method)
+        if not _gate('hand-eye', *hand_eye_verdict(result), args.force):
+            return 2
         if args.out:
             write_hand_eye(args.out, result)
     except WeldError as exc:
@@ -86,6 +106,23 @@ def _hand_eye(args: argparse.Namespace) -> int:
     return 0
 
 
+def _config_dir():
+    from pathlib import Path
+    return Path(__file__).resolve().parents[1] / 'config'
+
+
+def _collect(args: argparse.Namespace) -> int:
+    from weld_localization.calibration_collect import run_collection
+    try:
+        summary = run_collection(args, say=(lambda _text: None) if args.json else print)
+    except WeldError as exc:
+        print(f'weld calibrate collect: error: {exc}', file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    return 0 if summary['written'] else 2
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``calibrate`` (``camera``, ``hand-eye``) and ``localize``."""
     from weld_localization import localize_cli
@@ -101,6 +138,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     camera.add_argument('--out', required=True, help='camera_info YAML to write')
     camera.add_argument('--camera-name', default='camera', help='camera_name in the YAML')
     camera.add_argument('--json', action='store_true', help='print the result as JSON')
+    camera.add_argument('--force', action='store_true',
+                        help='write the result even when its residuals refuse it')
     camera.set_defaults(func=_camera)
 
     hand_eye = sub.add_parser('hand-eye', help='eye-in-hand AX=XB calibration (gHe)')
@@ -115,7 +154,33 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                           help='skip images whose board pose fits worse (RMS px, default 2)')
     hand_eye.add_argument('--out', help='hand-eye YAML to write')
     hand_eye.add_argument('--json', action='store_true', help='print the result as JSON')
+    hand_eye.add_argument('--force', action='store_true',
+                          help='write the result even when its residuals refuse it')
     hand_eye.set_defaults(func=_hand_eye)
+
+    cell = _config_dir() / 'cell'
+    collect = sub.add_parser(
+        'collect', help='drive the robot over a checkerboard, take the views and calibrate '
+                        'camera and hand-eye (a graph that is up: weld up sim | cell)')
+    collect.add_argument('--target', default=str(cell / 'calibration_target.yaml'),
+                         help="the board and its pose in base (YAML; default %(default)s)")
+    collect.add_argument('--out', required=True, help='folder for the views, poses.yaml, '
+                                                      'camera_info.yaml and hand_eye.yaml')
+    collect.add_argument('--count', type=int, default=15, help='views (default %(default)s)')
+    collect.add_argument('--seed', type=int, default=1, help='seed of the view directions')
+    collect.add_argument('--hand-eye', default=str(cell / 'hand_eye.yaml'),
+                         help='nominal hand-eye the views are aimed with')
+    collect.add_argument('--camera', default=str(cell / 'camera_info.yaml'),
+                         help='nominal camera_info the views are aimed with')
+    collect.add_argument('--speed', type=float, default=50.0, help='move speed, mm/s')
+    collect.add_argument('--method', default='park',
+                         choices=['tsai', 'park', 'horaud', 'andreff', 'daniilidis'])
+    collect.add_argument('--truth', help="a folder with the true camera_info.yaml and "
+                                         "hand_eye.yaml (the simulator's) to compare with")
+    collect.add_argument('--force', action='store_true',
+                         help='write the results even when their residuals refuse them')
+    collect.add_argument('--json', action='store_true', help='print the result as JSON')
+    collect.set_defaults(func=_collect)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -446,6 +446,22 @@ def resolve_records(records: list[PoseRecord], board: tuple[int, int] | None = N
     return gripper, target, rejected
 
 
+def write_pose_file(path: str | os.PathLike, rows: list[tuple[Pose, str]]) -> Path:
+    """Write a poses file of TCP poses and the images taken there (what :func:`read_pose_file`
+    reads): ``poses: [{tcp: [X, Y, Z, A, B, C], image: NAME}, ...]``, atomically.
+
+    Args:
+        path: The file.
+        rows: (bHg in base, mm; the image's name relative to the file's folder).
+    """
+    entries = [{'tcp': [round(float(v), 6) for v in pose.to_kuka()], 'image': name}
+               for pose, name in rows]
+    write_text_atomically(path, '# TCP poses (bHg, KUKA X Y Z mm, A B C deg) and the images '
+                          'taken there\n' + yaml.safe_dump({'poses': entries}, sort_keys=False,
+                                                          default_flow_style=None))
+    return Path(path)
+
+
 def write_hand_eye(path: str | os.PathLike, result: HandEyeResult) -> None:
     """Write the hand-eye YAML atomically: the cell's format (config/cell/hand_eye.yaml:
     parent, child, translation_mm, rotation_xyzw, kuka_abc_deg) plus method and residuals."""
@@ -479,3 +495,26 @@ def read_hand_eye(path: str | os.PathLike) -> Pose:
         raise CalibrationError(
             f'hand-eye file {str(path)!r}: need translation_mm with quaternion_xyzw or '
             f'kuka_abc_deg, or a 4x4 matrix ({exc})') from exc
+
+
+#: Residuals over pose pairs above which a hand-eye result is warned about, and refused:
+#: (mm, rad). A good eye-in-hand calibration stays well under a millimetre.
+HAND_EYE_WARN = (2.0, 0.01)
+HAND_EYE_REFUSE = (10.0, 0.05)
+
+
+def hand_eye_verdict(result: HandEyeResult) -> tuple[list[str], str | None]:
+    """What the residuals say of the data: (warnings, the reason to refuse it or None)."""
+    figure = (f'residual over pose pairs {result.translation_error_mm:.2f} mm, '
+              f'{result.rotation_error_rad:.4f} rad')
+    if result.translation_error_mm > HAND_EYE_REFUSE[0] or \
+            result.rotation_error_rad > HAND_EYE_REFUSE[1]:
+        return [], (f'{figure}: over {HAND_EYE_REFUSE[0]:g} mm / {HAND_EYE_REFUSE[1]:g} rad, '
+                    'the data does not fit one camera mount (too little rotation between '
+                    'the poses, a TCP pose not taken at its image, another board, a moving '
+                    'camera mount)')
+    if result.translation_error_mm > HAND_EYE_WARN[0] or \
+            result.rotation_error_rad > HAND_EYE_WARN[1]:
+        return [f'{figure}: over {HAND_EYE_WARN[0]:g} mm / {HAND_EYE_WARN[1]:g} rad, check the '
+                'data before using it'], None
+    return [], None

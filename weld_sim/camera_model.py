@@ -37,6 +37,7 @@ import numpy as np
 import segno
 
 from weld_core.frames import Pose
+from weld_localization.calibration_views import CheckerboardTarget
 from weld_sim.calibration import CameraIntrinsics
 from weld_sim.scene import Joint, Scene
 
@@ -96,6 +97,17 @@ class _Plane:
     normal: np.ndarray
 
 
+def target_print_plane(target: CheckerboardTarget, px_per_square: int = 24) -> _Plane:
+    """The printed face of a checkerboard as a textured plane (its pose in base)."""
+    pose = target.pose_in_base
+    edge = target.square_mm + target.margin_mm
+    size = ((target.columns + 1) * target.square_mm + 2 * target.margin_mm,
+            (target.rows + 1) * target.square_mm + 2 * target.margin_mm)
+    return _Plane(pose.transform_points(np.array([[-edge, -edge, 0.0]]))[0],
+                  pose.rotation[:, 0], pose.rotation[:, 1], size, target.texture(px_per_square),
+                  pose.rotation[:, 2])
+
+
 class CameraRenderer:
     """Renders frames of one scene with one camera's true intrinsics.
 
@@ -146,6 +158,9 @@ class CameraRenderer:
                              np.array([0.0, 0.0, 1.0])))
         for joint in self.scene.joints:
             planes.extend(self._joint_planes(joint, rng))
+        if self.scene.calibration_target is not None:
+            # lying on the table (painter's order: after it)
+            planes.append(target_print_plane(self.scene.calibration_target))
         return planes
 
     def _joint_planes(self, joint: Joint, rng: np.random.Generator) -> list[_Plane]:

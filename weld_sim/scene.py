@@ -34,10 +34,11 @@ from typing import Any
 
 import numpy as np
 
-from weld_core.errors import GeometryError
+from weld_core.errors import ConfigError, GeometryError
 from weld_core.frames import Pose, homogeneous, rotation_z
 from weld_core.groove import VGroove
 from weld_core.marker_payload import MarkerPayloadError, format_joint_payload
+from weld_localization.calibration_views import CheckerboardTarget, target_from_dict
 from weld_core.yaml_io import read_yaml
 from weld_sim.errors import SceneError
 
@@ -170,12 +171,15 @@ class Scene:
         seed: Seed of the QR placement errors (when not given) and of sensor noise.
         joints: The joints, in file order.
         table_z_mm: Height of the table top in base (the backing rests on it), mm.
+        calibration_target: A checkerboard lying in the cell for commissioning's
+            camera and hand-eye calibration (None: none).
     """
 
     name: str
     seed: int
     joints: tuple[Joint, ...]
     table_z_mm: float
+    calibration_target: CheckerboardTarget | None = None
 
     def joint(self, sequence: int) -> Joint:
         """The joint with a sequence number.
@@ -224,8 +228,14 @@ class Scene:
                                         'angle_deg': joint.qr_error.angle_deg},
                 },
             })
-        return {'scene': self.name, 'seed': self.seed, 'table_z_mm': self.table_z_mm,
-                'joints': joints}
+        truth = {'scene': self.name, 'seed': self.seed, 'table_z_mm': self.table_z_mm,
+                 'joints': joints}
+        target = self.calibration_target
+        if target is not None:
+            truth['calibration_target'] = {
+                'columns': target.columns, 'rows': target.rows, 'square_mm': target.square_mm,
+                'pose_kuka': list(target.pose_in_base.to_kuka())}
+        return truth
 
 
 # --- validation helpers --------------------------------------------------------------
@@ -323,7 +333,7 @@ def validate_scene(scene: Scene, reach_mm: float = REACH_MM) -> None:
 
 # --- loading ----------------------------------------------------------------------------
 
-_TOP_KEYS = {'scene', 'joints'}
+_TOP_KEYS = {'scene', 'joints', 'calibration_target'}
 _SCENE_KEYS = {'name', 'seed', 'qr_max_offset_mm', 'qr_max_angle_deg', 'table_z_mm',
                'reach_mm'}
 _JOINT_KEYS = {'sequence', 'name', 'pose', 'groove', 'plate_width_mm', 'backing_thickness_mm',
@@ -410,7 +420,14 @@ def scene_from_dict(data: Any, seed: int | None = None, source: str = '<dict>') 
     if table > lowest + 1e-9:
         raise SceneError(f'scene.table_z_mm={table}: above the lowest backing corner '
                          f'z = {lowest:.1f} mm')
-    scene = Scene(name=name, seed=seed, joints=tuple(joints), table_z_mm=table)
+    target = None
+    if data.get('calibration_target') is not None:
+        try:
+            target = target_from_dict(data['calibration_target'], 'calibration_target')
+        except ConfigError as exc:
+            raise SceneError(str(exc)) from None
+    scene = Scene(name=name, seed=seed, joints=tuple(joints), table_z_mm=table,
+                  calibration_target=target)
     validate_scene(scene, reach)
     return scene
 

@@ -6,6 +6,8 @@
 # pose: the TRUE seam frame {S} in base (KUKA X, Y, Z mm; A, B, C deg = Rz Ry Rx):
 #   origin at the root middle on the back surface at the joint start, Y along the
 #   seam, Z up, X toward the second plate (where the QR code sits).
+# calibration_target: the checkerboard lying on the table for commissioning's camera
+#   and hand-eye calibration (config/cell/calibration_target.yaml says the same).
 # qr: edge_mm is the symbol without quiet zone; the placement error is drawn from
 #   the seed within scene.qr_max_offset_mm / qr_max_angle_deg unless given here
 #   (offset_x_mm, offset_y_mm, angle_deg).
@@ -39,3 +41,9 @@ joints:
     plate_width_mm: 85.0
     backing_thickness_mm: 6.0
     qr: {edge_mm: 60.1}
+calibration_target:
+  columns: 9
+  rows: 6
+  square_mm: 20.0
+  margin_mm: 15.0
+  pose_kuka: [200.0, 345.0, -57.7, -90.0, 0.0, 180.0]
