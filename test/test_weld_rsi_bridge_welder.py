@@ -170,6 +170,17 @@ class WeldingCell(Cell):
         time.sleep(0.05)            # the cycles after its end
         return handle
 
+    def weld_under_way(self):
+        """A 100 mm weld at 20 mm/s, sent and a tenth of it done (its handle)."""
+        handle = self.controller.plan_move(kuka_abc_to_matrix(0.0, 90.0, 0.0),
+                                           np.array([350.0, 300.0, 150.0]), 20.0, 500.0)
+        handle.arc = ARC
+        self.controller.submit(('move', handle))
+        deadline = time.monotonic() + 10.0
+        while handle.progress < 0.1 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        return handle
+
 
 def _cycles(log, first_ipoc, last_ipoc):
     return [entry for entry in log if first_ipoc <= entry[0] <= last_ipoc]
@@ -310,13 +321,7 @@ def test_a_guarded_move_already_touching_does_not_move(channels):
 def test_a_cancelled_weld_takes_the_arc_off_at_once_and_stops_on_a_ramp(channels):
     power = PowerSource(channels, strike_cycles=2)
     with WeldingCell(channels, power, fast=False) as cell:
-        handle = cell.controller.plan_move(kuka_abc_to_matrix(0.0, 90.0, 0.0),
-                                           np.array([350.0, 300.0, 150.0]), 20.0, 500.0)
-        handle.arc = ARC
-        cell.controller.submit(('move', handle))
-        deadline = time.monotonic() + 10.0
-        while handle.progress < 0.1 and time.monotonic() < deadline:
-            time.sleep(0.01)
+        handle = cell.weld_under_way()
         cell.controller.submit(('cancel', handle))
         assert handle.done.wait(10.0)
         time.sleep(0.05)
@@ -332,13 +337,7 @@ def test_a_cancelled_weld_takes_the_arc_off_at_once_and_stops_on_a_ramp(channels
 def test_during_a_weld_only_all_off_is_taken_and_it_stops_the_pass(channels):
     power = PowerSource(channels, strike_cycles=2)
     with WeldingCell(channels, power, fast=False) as cell:
-        handle = cell.controller.plan_move(kuka_abc_to_matrix(0.0, 90.0, 0.0),
-                                           np.array([350.0, 300.0, 150.0]), 20.0, 500.0)
-        handle.arc = ARC
-        cell.controller.submit(('move', handle))
-        deadline = time.monotonic() + 10.0
-        while handle.progress < 0.1 and time.monotonic() < deadline:
-            time.sleep(0.01)
+        handle = cell.weld_under_way()
         # the snapshot reports the outputs of the last reply and the inputs read
         snapshot = cell.controller.snapshot
         assert snapshot.welder_outputs == ARC and snapshot.welder_inputs.arc_established
@@ -356,3 +355,44 @@ def test_during_a_weld_only_all_off_is_taken_and_it_stops_the_pass(channels):
     assert log[-1][1] == WelderOutputs()
     # stopped on a ramp, far short of the target
     assert log[-1][2][1] < 290.0
+
+
+def test_an_rsi_stop_switches_every_output_off_and_a_plain_move_with_the_arc_on_is_refused(
+        channels):
+    power = PowerSource(channels, strike_cycles=2)
+    with WeldingCell(channels, power) as cell:
+        cell.controller.submit(('welder', ARC))           # the arc on outside a move
+        time.sleep(0.05)
+        handle = cell.controller.plan_move(kuka_abc_to_matrix(0.0, 90.0, 0.0),
+                                           np.array([350.0, 210.0, 150.0]), 20.0, 500.0)
+        cell.controller.submit(('move', handle))
+        assert handle.done.wait(5.0)
+        assert not handle.success and 'switch it off first' in handle.message
+        assert all(np.allclose(entry[2], START[:3]) for entry in power.log)
+        cell.controller.submit(('stop', 'test'))
+        time.sleep(0.05)
+        # the reply with the stop signal carries every output off (the robot ends RSI
+        # with it: no datagram after it)
+        assert not cell.robot.active
+        assert channels.decode_outputs(cell.robot.received) == WelderOutputs()
+
+
+def test_the_bridge_refuses_arc_on_without_gas_or_wire_feed():
+    from types import SimpleNamespace
+
+    from weld_rsi_bridge.conversions import welder_outputs_from_request
+    from weld_rsi_bridge.errors import LimitError
+
+    def request(**fields):
+        values = dict(arc_on=False, gas=False, wire_inch=False, touch_sense=False,
+                      wire_feed_speed=0.0, current=0.0, voltage=0.0)
+        values.update(fields)
+        return SimpleNamespace(**values)
+
+    outputs = welder_outputs_from_request(request(arc_on=True, gas=True, wire_feed_speed=0.08,
+                                                  current=144.0, voltage=21.9))
+    assert outputs.wire_feed_m_min == pytest.approx(4.8) and outputs.arc_on
+    for bad in (dict(arc_on=True, gas=True), dict(arc_on=True, wire_feed_speed=0.08),
+                dict(wire_feed_speed=-1.0), dict(current=float('nan'))):
+        with pytest.raises(LimitError):
+            welder_outputs_from_request(request(**bad))

@@ -135,6 +135,10 @@ def test_arc_on_answers_once_established_and_arc_off_once_sent(cell):
     state = operator.states[-1]
     assert state.arc_on and state.wire_feed_speed == pytest.approx(WIRE_FEED_M_S)
     assert state.current == 144.0 and state.voltage == pytest.approx(21.9)
+    # touch sensing off leaves the arc alone (it is the arc's own request)
+    response = operator.set_touch(False)
+    assert response.success and response.message == 'touch sensing off'
+    assert _outputs(power, lambda o: True).arc_on
     response = operator.set_arc(False)
     assert response.success and response.message == 'arc off'
     off = _outputs(power, lambda o: not o.arc_on)

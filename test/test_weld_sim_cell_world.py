@@ -466,8 +466,8 @@ def test_a_resting_torch_deposits_for_the_cycles_sim_time_and_arc_off_adds_the_r
 
 
 def test_every_arc_stop_publishes_the_deposits_from_its_cycle(scene, truth, joint):
-    # no service ends a bead any more: the cycle of the falling edge asks the node to
-    # publish them, complete (the remainder in), not before and not again after
+    # the cycle of the falling edge asks the node to publish the deposits, complete
+    # (the remainder in), not before and not again after
     world = make_world(scene, truth, deposit_every_n_cycles=10)
     drive = Driver(world)
     pose = tcp_at(joint, 0.0, 60.0, 3.0)

@@ -101,7 +101,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                      help='sequence number to start from (0: the first in view)')
     run.add_argument('--resume', action='store_true',
                      help='go on with the joint the last job stopped in (or --first-joint): '
-                          're-scan its fill, re-plan, weld the remaining passes')
+                          'finish the interrupted pass, re-scan its fill, re-plan, weld the '
+                          'remaining passes')
     run.add_argument('--wps', default='', help="welding procedure (WPS YAML; default: the "
                                                "sequencer's procedure_file)")
     run.add_argument('--timeout', type=float, default=DemoOptions.job_timeout_s,

@@ -39,6 +39,7 @@ class JobRun:
         self.result: RunJob.Result | None = None
         self.error: str | None = None
         self.handle = None
+        self._cancel_requested = False
         self._say = say
         self._last_line = ''
         client.send_goal_async(goal, feedback_callback=self._on_feedback) \
@@ -58,6 +59,8 @@ class JobRun:
             return
         self.handle = handle
         handle.get_result_async().add_done_callback(self._on_result)
+        if self._cancel_requested:          # cancelled while the goal was on its way
+            handle.cancel_goal_async()
 
     def _on_result(self, future) -> None:
         self.result = future.result().result
@@ -66,10 +69,14 @@ class JobRun:
     def cancel(self, say: Callable[[str], None], timeout_s: float = 120.0) -> None:
         """Cancel the job and wait for its end, so that the sequencer takes the arc off,
         stops on a ramp and retracts (and a record holds that end)."""
+        self._cancel_requested = True
         if self.handle is None:
-            return
-        say('cancelling the job (arc off, stop, retract)')
-        self.handle.cancel_goal_async()
+            if self.done.is_set():
+                return
+            say('cancelling the job once the sequencer has it')
+        else:
+            say('cancelling the job (arc off, stop, retract)')
+            self.handle.cancel_goal_async()
         if not self.done.wait(timeout_s):
             say(f'the job did not end within {timeout_s:.0f} s of the cancel')
 

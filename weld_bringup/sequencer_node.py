@@ -290,9 +290,9 @@ class Sequencer(Node):
         self._passes_completed = 0
         resume = self._resume_record(request) if request.resume else None
         first_joint = resume.joint_sequence if resume is not None else request.first_joint
-        if resume is not None and resume.passes_completed == 0:
+        if resume is not None and resume.passes_completed == 0 and \
+                resume.joint_sequence not in self._interrupted:
             resume = None             # nothing welded yet: the joint from its start
-        self._stopped_in = None
         joints = self._localize_all(settings)
         joints = [j for j in joints if j.sequence_number >= first_joint]
         joints = joints[:self.get_parameter('max_joints').value]
@@ -308,6 +308,8 @@ class Sequencer(Node):
             record.header.frame_id = 'base'
             earlier = resume if resume is not None and \
                 resume.joint_sequence == joint.sequence_number else None
+            if index == 0:
+                self._stopped_in = None          # this job's own, from its first joint on
             try:
                 self._weld_joint(index, len(joints), joint, request.procedure_file, settings,
                                  record, earlier)
@@ -326,6 +328,12 @@ class Sequencer(Node):
                 if error.joint_fatal or not self.get_parameter('continue_on_joint_fault').value:
                     self._publish_record(record)
                     raise
+            except JobAborted as aborted:
+                record.success = False
+                record.message = f'stopped: {aborted}'
+                self._stopped_in = self._stopped_in or joint.sequence_number
+                self._publish_record(record)
+                raise
             self._publish_record(record)
         result = RunJob.Result()
         result.success = not failures
@@ -487,6 +495,11 @@ class Sequencer(Node):
                       settings: JobSettings, record: JointResult, earlier: JointResult) -> None:
         """Go on with a half-welded joint: its seam and groove as measured, its fill re-scanned."""
         sequence = earlier.joint_sequence
+        moved_mm = marker.translation_error_mm(msg_to_pose(earlier.marker_pose))
+        if moved_mm > self.get_parameter('merge_tolerance_mm').value:
+            raise JobError(JobState.LOCALIZING, f'cannot resume joint {sequence}: its marker is '
+                           f'{moved_mm:.1f} mm from where it was when the joint was measured '
+                           '(the part moved or was changed)')
         for name in ('touch_point_pose', 'seam_frame', 'error_about_x', 'error_about_y',
                      'error_about_z', 'groove', 'arc_time'):
             setattr(record, name, copy.deepcopy(getattr(earlier, name)))
@@ -500,7 +513,7 @@ class Sequencer(Node):
                          progress=job_progress(index, count, 0, 0))
         # from wherever the last job left the torch, over the joint as a joint's start is
         self._move_to(self._approach_poses(marker, settings)[0], settings)
-        interrupted = self._interrupted.pop(sequence, None)
+        interrupted = self._interrupted.get(sequence)
         if interrupted is not None:
             # the interrupted pass first, from a little back of where it stopped
             from_mm = max(0.0, interrupted.done_mm -
@@ -509,6 +522,7 @@ class Sequencer(Node):
                              f'{from_mm:.0f} mm (stopped at {interrupted.done_mm:.0f} mm)',
                              pass_index=done + 1, pass_count=done + 1 + len(interrupted.rest))
             self._weld_and_count(record, seam_frame, marker, settings, interrupted, from_mm)
+            self._interrupted.pop(sequence, None)
             done = record.passes_completed
             if interrupted.in_cap:
                 # a cap once begun is welded as planned: no groove left to measure
@@ -686,7 +700,7 @@ class Sequencer(Node):
                                    settings.weave_frequency_hz,
                                    weave_axis=seam_frame.rotation[:, 0], state=JobState.WELDING,
                                    arc=weld_pass)
-        except JobError as error:
+        except (JobError, JobAborted) as error:
             stop = self._last_final_pose        # where the move stopped
             done_mm = float(np.dot(stop.position_mm - pass_start.position_mm, along))
             raise _PassStopped(error, min(max(done_mm, 0.0), length_mm)) from None
@@ -814,6 +828,11 @@ class Sequencer(Node):
                 why = (f'stalled: the clock stood still for '
                        f'{self.get_parameter("clock_stall_timeout_s").value:.0f} s')
             raise JobError(state, f'{what} {why}', joint_fatal=True)
+        final = getattr(wrapped.result, 'final_pose', None)
+        if final is not None and final.header.frame_id:
+            # where the robot is now, after a failed or cancelled move too (the safe
+            # state retracts from there, a resume finishes a pass from there)
+            self._last_final_pose = msg_to_pose(final.pose)
         self._check_abort()
         if wrapped.status == GoalStatus.STATUS_CANCELED:
             raise JobAborted(f'{what} was cancelled')
@@ -848,10 +867,6 @@ class Sequencer(Node):
                                       z=float(weave_axis[2]))
         step = state or JobState(self._status.state)
         result = self._action(self._move, goal, 'move_linear', step, timeout_s=600.0)
-        if result.final_pose.header.frame_id:
-            # where the robot is now, also after a failed move (the safe state retracts
-            # from there)
-            self._last_final_pose = msg_to_pose(result.final_pose.pose)
         if not result.success:
             raise JobError(step, f'move failed: {result.message}',
                            joint_fatal=not self._robot_connected)
@@ -869,9 +884,9 @@ class _Interrupted:
 
 
 class _PassStopped(Exception):
-    """The move that welds a pass failed: its JobError and how far along the pass it got."""
+    """The move that welds a pass failed or was stopped: its error and how far it got."""
 
-    def __init__(self, error: JobError, done_mm: float) -> None:
+    def __init__(self, error: JobError | JobAborted, done_mm: float) -> None:
         super().__init__(str(error))
         self.error = error
         self.done_mm = done_mm

@@ -67,9 +67,12 @@ def plan_tcp_views(target: CheckerboardTarget, hand_eye: Pose, camera: CameraCal
     to_board = target.pose_in_base.inverse()
     views: list[Pose] = []
     for _ in range(200 * count):
-        (view,) = viewing_camera_poses(target, 1, rng, distance_mm=distance_mm,
-                                       max_tilt_deg=max_tilt_deg, max_roll_deg=max_roll_deg,
-                                       camera=_Intrinsics(camera), margin_px=40.0)
+        try:
+            (view,) = viewing_camera_poses(target, 1, rng, distance_mm=distance_mm,
+                                           max_tilt_deg=max_tilt_deg, max_roll_deg=max_roll_deg,
+                                           camera=_Intrinsics(camera), margin_px=40.0)
+        except ValueError as exc:
+            raise CollectError(str(exc)) from None
         tcp = view @ to_tcp
         # the face looks along -Z of {T}: height above it is -z
         if -to_board.transform_points(tcp.position_mm[None])[0, 2] >= min_clearance_mm:
@@ -108,6 +111,7 @@ class Collector:
         self._trigger = node.create_client(Trigger, '/camera/trigger')
         self._lock = threading.Condition()
         self._frames: list = []
+        self.moved_until = None             # the last move's last cycle (builtin Time)
         node.create_subscription(Image, '/camera/image_raw', self._on_image, IMAGE_QOS,
                                  qos_overriding_options=QoSOverridingOptions
                                  .with_default_policies())
@@ -140,9 +144,14 @@ class Collector:
         handle = self._wait(self._move.send_goal_async(goal), f'{what}: sending the move')
         if not handle.accepted:
             raise CollectError(f'{what}: the bridge rejected the move')
-        result = self._wait(handle.get_result_async(), f'{what}: the move').result
+        try:
+            result = self._wait(handle.get_result_async(), f'{what}: the move').result
+        except BaseException:
+            handle.cancel_goal_async()      # a timeout or Ctrl-C: the robot ramps down
+            raise
         if not result.success:
             raise CollectError(f'{what}: move failed: {result.message}')
+        self.moved_until = result.finished
         return msg_to_pose(result.final_pose.pose)
 
     def take_frame(self, what: str) -> np.ndarray:
@@ -153,14 +162,22 @@ class Collector:
 
         if not self._trigger.wait_for_service(timeout_sec=10.0):
             raise CollectError('the camera trigger /camera/trigger is not available')
+        from weld_core.conversions import stamp_to_seconds
+
         with self._lock:
             seen = self._frames[-1] if self._frames else None
         response = self._wait(self._trigger.call_async(Trigger.Request()), f'{what}: trigger')
         if not response.success:
             raise CollectError(f'{what}: trigger failed: {response.message}')
+        # a frame exposed at rest: after the trigger, stamped at or after the move's end
+        not_before_s = stamp_to_seconds(self.moved_until) if self.moved_until else 0.0
+
+        def fresh() -> bool:
+            return bool(self._frames) and self._frames[-1] is not seen and \
+                stamp_to_seconds(self._frames[-1].header.stamp) >= not_before_s
+
         with self._lock:
-            if not self._lock.wait_for(lambda: self._frames and self._frames[-1] is not seen,
-                                       self._timeout_s):
+            if not self._lock.wait_for(fresh, self._timeout_s):
                 raise CollectError(f'{what}: no frame on /camera/image_raw within '
                                    f'{self._timeout_s:.0f} s of the trigger')
             frame = self._frames[-1]

@@ -121,6 +121,9 @@ def viewing_camera_poses(target: CheckerboardTarget, count: int, rng: np.random.
 
     Returns:
         Camera optical frames in base.
+
+    Raises:
+        ValueError: The board cannot be seen whole at those distances.
     """
     pose = target.pose_in_base
     centre = target.centre_in_base_mm()
@@ -129,7 +132,9 @@ def viewing_camera_poses(target: CheckerboardTarget, count: int, rng: np.random.
     outline = target.pose_in_base.transform_points(
         np.column_stack([extent * target.square_mm, np.zeros(4)]))
     poses: list[Pose] = []
-    while len(poses) < count:
+    for _ in range(1000 * max(count, 1)):
+        if len(poses) >= count:
+            return poses
         tilt = math.radians(max_tilt_deg) * math.sqrt(rng.uniform())
         azimuth = rng.uniform(0.0, 2 * math.pi)
         direction = pose.rotation @ np.array([math.sin(tilt) * math.cos(azimuth),
@@ -140,7 +145,10 @@ def viewing_camera_poses(target: CheckerboardTarget, count: int, rng: np.random.
         candidate = look_at(position, aim, rng.uniform(-max_roll_deg, max_roll_deg))
         if camera is None or _inside(camera, candidate, outline, margin_px):
             poses.append(candidate)
-    return poses
+    if len(poses) >= count:
+        return poses
+    raise ValueError(f'no view {distance_mm[0]:g}-{distance_mm[1]:g} mm from the board holds it '
+                     f'{margin_px:g} px inside the image: the board too large for the camera')
 
 
 def _inside(camera, camera_pose: Pose, points_base_mm: np.ndarray,

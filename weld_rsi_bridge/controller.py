@@ -367,6 +367,9 @@ class RsiController:
                     self._finish(handle, False, 'this bridge has no welder channels '
                                  '(welder_io_file): it cannot '
                                  + ('weld' if handle.arc is not None else 'touch'), measured)
+                elif handle.arc is None and (self._welder_out.arc_on or self._welder_out.wire_inch):
+                    self._finish(handle, False, 'the arc or the wire feed is on outside a move '
+                                 'that welds: switch it off first', measured)
                 elif handle.stop_on_touch and not {'touch_sense', 'wire_touch'} <= (
                         set(self.welder.outputs) | set(self.welder.inputs)):
                     self._finish(handle, False, 'the welder channels have no touch_sense '
@@ -392,6 +395,8 @@ class RsiController:
                 self._stopped = True
                 self._fault = f'stopped: {command[1]}'
                 self._abort_move(f'stopped: {command[1]}', measured)
+                # whoever switched them: a stopped cell has no arc, gas or wire
+                self._welder_out = NO_OUTPUTS
             elif kind == 'reset':
                 self._stopped = False
                 self._fault = ''

@@ -87,6 +87,9 @@ def welder_outputs_from_request(request) -> WelderOutputs:
     """
     wire_feed_m_s, current_a, voltage_v = _checked_setpoints(
         request.wire_feed_speed, request.current, request.voltage, LimitError)
+    if request.arc_on and not (wire_feed_m_s > 0.0 and request.gas):
+        raise LimitError('arc on needs gas and a wire feed > 0 (an arc without wire burns '
+                         'the tip back)')
     return WelderOutputs(arc_on=bool(request.arc_on), gas=bool(request.gas),
                          wire_inch=bool(request.wire_inch), touch_sense=bool(request.touch_sense),
                          wire_feed_m_min=wire_feed_m_s * 60.0, current_a=float(current_a),

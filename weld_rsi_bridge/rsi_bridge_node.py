@@ -319,6 +319,11 @@ class RsiBridgeNode(Node):
             response.success, response.message = False, f'refused: {exc}'
             return response
         on = outputs.arc_on or outputs.gas or outputs.wire_inch or outputs.touch_sense
+        if on and (self.controller.snapshot.stopped or not self.server.connected):
+            response.success = False
+            response.message = ('refused: RSI is stopped or the robot not connected (outputs '
+                                'would apply at the next start)')
+            return response
         if on and self.controller.snapshot.moving:
             response.success = False
             response.message = ('refused: a move executes; its outputs are its own (all off is '

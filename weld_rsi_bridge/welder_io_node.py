@@ -9,12 +9,13 @@ Interfaces:
     service ``/welder/set_arc`` (weld_interfaces/SetArc): arc on switches the
         outputs arc on and gas with the set-points and answers once the robot
         reports the arc established; not established within
-        ``arc_start_timeout_s`` of the robot's clock after the outputs went out:
-        refused, and the arc switched off again. Arc off answers once a reply
-        carried it.
+        ``arc_start_timeout_s`` (counted in the I/O's stamps) after the outputs
+        went out: refused, and the arc switched off again. Arc off answers once
+        a reply carried it. One request at a time; a stalled link (no I/O for
+        ``response_timeout_s`` of wall time) fails a request.
     service ``/welder/touch_sensing`` (std_srvs/SetBool): the touch-sensing
-        voltage on or off; on answers with the touch input of the first
-        datagram read with the voltage on.
+        voltage on or off (off leaves the other outputs as they are); on answers
+        with the touch input of the first datagram read with the voltage on.
     topic ``/welder/state`` (weld_interfaces/WelderState): from every
         ``/rsi/welder_io``, stamped as it (the RSI cycle).
 Uses:
@@ -28,6 +29,7 @@ and for the operator.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 
 from rclpy.callback_groups import ReentrantCallbackGroup
@@ -48,8 +50,9 @@ def _parameters() -> list[Param]:
         Param('arc_start_timeout_s', 1.0, 'set_arc on is refused, and the arc switched off, '
               'when the robot does not report the arc established this long (of the RSI '
               "cycles' clock) after the outputs went out, s", 0.01, 10.0),
-        Param('response_timeout_s', 5.0, 'longest wall-clock wait for the bridge to answer '
-              'and for its I/O to show a request applied, s', 0.1, 60.0),
+        Param('response_timeout_s', 5.0, 'longest wall-clock wait for the bridge to answer, '
+              'and for its I/O to show a request applied or a new cycle (a stalled link), s',
+              0.1, 60.0),
     ]
 
 
@@ -72,6 +75,8 @@ class WelderIoNode(Node):
         declare(self, _parameters())
         self._io: WelderIO | None = None
         self._received = 0                  # /rsi/welder_io messages so far
+        self._io_wall_s = 0.0               # when the latest came (steady clock)
+        self._busy = False                  # one request at a time: they switch the same outputs
         group = ReentrantCallbackGroup()
         self._set_io = self.create_client(SetWelderIO, '/rsi/set_welder_io',
                                           callback_group=group)
@@ -86,6 +91,7 @@ class WelderIoNode(Node):
     def _on_io(self, msg: WelderIO) -> None:
         self._io = msg
         self._received += 1
+        self._io_wall_s = time.monotonic()
         self._state_pub.publish(_state_from_io(msg))
 
     # --- requests ----------------------------------------------------------------------
@@ -115,8 +121,22 @@ class WelderIoNode(Node):
             m.arc_on or m.gas or m.wire_inch or m.touch_sense))
         return reason if io is None else ''
 
+    def _stalled(self) -> bool:
+        """No /rsi/welder_io for response_timeout_s of wall time: the link is not cycling."""
+        return time.monotonic() - self._io_wall_s > self.get_parameter('response_timeout_s').value
+
     async def _on_set_arc(self, request: SetArc.Request,
                           response: SetArc.Response) -> SetArc.Response:
+        if self._busy:
+            return self._answer(response, False, 'refused: another welder request is in '
+                                'progress')
+        self._busy = True
+        try:
+            return await self._set_arc(request, response)
+        finally:
+            self._busy = False
+
+    async def _set_arc(self, request: SetArc.Request, response: SetArc.Response):
         if not request.arc_on:
             reason = await self._switch_off()
             return self._answer(response, not reason, reason or 'arc off')
@@ -133,11 +153,13 @@ class WelderIoNode(Node):
         limit_s = self.get_parameter('arc_start_timeout_s').value
 
         def decided() -> bool:
+            # by the RSI cycles' stamps; wall time only tells a stalled link
             m = self._io
-            return m.arc_established or stamp_to_seconds(m.header.stamp) - start_s >= limit_s
+            return m.arc_established or stamp_to_seconds(m.header.stamp) - start_s >= limit_s \
+                or self._stalled()
 
-        timeout_s = self.get_parameter('response_timeout_s').value + limit_s
-        if await wait_until(self, decided, timeout_s) and self._io.arc_established:
+        await wait_until(self, decided, 3600.0)
+        if self._io.arc_established:
             return self._answer(response, True, f'arc on: {request.wire_feed_speed * 1e3:.1f} '
                                 f'mm/s, {request.current:.0f} A, {request.voltage:.1f} V')
         off = await self._switch_off()
@@ -146,7 +168,25 @@ class WelderIoNode(Node):
 
     async def _on_touch_sensing(self, request: SetBool.Request,
                                 response: SetBool.Response) -> SetBool.Response:
+        if self._busy:
+            return self._answer(response, False, 'refused: another welder request is in '
+                                'progress')
+        self._busy = True
+        try:
+            return await self._touch_sensing(request, response)
+        finally:
+            self._busy = False
+
+    async def _touch_sensing(self, request: SetBool.Request, response: SetBool.Response):
         if not request.data:
+            io = self._io
+            if io is not None and (io.arc_on or io.gas or io.wire_inch):
+                # only the sensing voltage goes off: the arc is the arc's own request
+                kept = SetWelderIO.Request(arc_on=io.arc_on, gas=io.gas, wire_inch=io.wire_inch,
+                                           wire_feed_speed=io.wire_feed_speed,
+                                           current=io.current, voltage=io.voltage)
+                applied, reason = await self._apply(kept, lambda m: not m.touch_sense)
+                return self._answer(response, applied is not None, reason or 'touch sensing off')
             reason = await self._switch_off()
             return self._answer(response, not reason, reason or 'touch sensing off')
         if self._io is not None and (self._io.arc_on or self._io.arc_established):
@@ -157,11 +197,11 @@ class WelderIoNode(Node):
             return self._answer(response, False, f'touch sensing not switched on: {reason}')
         # the first datagram after the one that carried the voltage reads it
         stamp_s = stamp_to_seconds(io.header.stamp)
-        timeout_s = self.get_parameter('response_timeout_s').value
-        if not await wait_until(
-                self, lambda: stamp_to_seconds(self._io.header.stamp) > stamp_s, timeout_s):
-            return self._answer(response, False, 'touch sensing on, but no datagram read it '
-                                f'within {timeout_s:g} s')
+        await wait_until(self, lambda: stamp_to_seconds(self._io.header.stamp) > stamp_s
+                         or self._stalled(), 3600.0)
+        if not stamp_to_seconds(self._io.header.stamp) > stamp_s:
+            return self._answer(response, False, 'touch sensing on, but no datagram read it: '
+                                'the link stalled')
         touching = self._io.wire_touch
         return self._answer(response, True, 'touch sensing on: ' +
                             ('touching' if touching else 'not touching'))

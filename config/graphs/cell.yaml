@@ -38,6 +38,8 @@ nodes:
     restart: true
   - name: laser_profiler
     executable: laser_profiler
+    # profiles are taken reliably (weld_core.qos.SENSOR_QOS); a driver that offers only
+    # best effort: qos_overrides./scancontrol_pointcloud.subscription.reliability: best_effort
     restart: true
   - name: angle_compensation
     executable: angle_compensation

@@ -1,6 +1,7 @@
 # The welder's signals on the robot's I/O, as the RSI bridge exchanges them
 # (the channels of its welder_io_file).
-std_msgs/Header header       # stamp: the RSI cycle of the datagram
+std_msgs/Header header       # stamp: the RSI cycle (IPOC / 1000 s with the bridge's
+                             # stamp_from_ipoc, else the bridge's clock when it read it)
 # outputs, PC -> robot -> power source: as in the last reply
 bool arc_on
 bool gas
