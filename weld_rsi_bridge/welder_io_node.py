@@ -11,7 +11,8 @@ Interfaces:
         reports the arc established; not established within
         ``arc_start_timeout_s`` (counted in the I/O's stamps) after the outputs
         went out: refused, and the arc switched off again. Arc off answers once
-        a reply carried it. One request at a time; a stalled link (no I/O for
+        a reply carried it, and is never turned away; other requests one at a
+        time. A stalled link (no I/O for
         ``response_timeout_s`` of wall time) fails a request.
     service ``/welder/touch_sensing`` (std_srvs/SetBool): the touch-sensing
         voltage on or off (off leaves the other outputs as they are); on answers
@@ -127,6 +128,10 @@ class WelderIoNode(Node):
 
     async def _on_set_arc(self, request: SetArc.Request,
                           response: SetArc.Response) -> SetArc.Response:
+        if not request.arc_on:
+            # off is never turned away: it is the safe state, whatever else runs
+            reason = await self._switch_off()
+            return self._answer(response, not reason, reason or 'arc off')
         if self._busy:
             return self._answer(response, False, 'refused: another welder request is in '
                                 'progress')
@@ -137,9 +142,6 @@ class WelderIoNode(Node):
             self._busy = False
 
     async def _set_arc(self, request: SetArc.Request, response: SetArc.Response):
-        if not request.arc_on:
-            reason = await self._switch_off()
-            return self._answer(response, not reason, reason or 'arc off')
         if not request.wire_feed_speed > 0.0:
             return self._answer(response, False, f'arc refused: a wire feed of '
                                 f'{request.wire_feed_speed} m/s (it must be > 0)')
