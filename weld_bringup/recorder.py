@@ -4,7 +4,8 @@
 record``): it discovers topics, subscribes with raw (CDR) bytes and a QoS
 matching the publishers, and hands the bytes to :class:`weld_bringup.bag.BagWriter`
 without deserialising them. :class:`BagPlayer` publishes a bag's bytes back,
-with the QoS offered when recorded, at the bag's timing (scaled) or as fast
+with the durability and depth offered when recorded (and reliably), at the
+bag's timing (scaled) or as fast
 as possible, optionally driving ``/clock`` from the bag's stamps.
 """
 
@@ -265,6 +266,10 @@ class BagPlayer:
                 self.skipped[topic.name] = str(error)
                 continue
             qos = qos_from_record(playback_qos(topic.qos_profiles))
+            # reliable whatever the recording offered: a reliable publisher reaches
+            # reliable and best-effort subscribers alike (a bag recorded before a node
+            # took a topic reliably still plays to it)
+            qos.reliability = ReliabilityPolicy.RELIABLE
             self._publishers[topic.name] = node.create_publisher(message_class, topic.name, qos)
         if wanted is not None:
             for name in set(wanted) - {t.name for t in self._info.topics}:

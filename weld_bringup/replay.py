@@ -37,6 +37,7 @@ import numpy as np
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
+from rclpy.qos import ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 
 from weld_bringup.bag import BagError, BagMessage, bag_info, playback_qos, read_bag
@@ -107,8 +108,12 @@ class ReplayCell:
                 message_class = import_message_type(topic.msgtype)
             except IntrospectionError as error:
                 raise RegressError(f'{self._path}: cannot play {topic.name}: {error}') from None
-            self._publishers[topic.name] = node.create_publisher(
-                message_class, topic.name, qos_from_record(playback_qos(topic.qos_profiles)))
+            qos = qos_from_record(playback_qos(topic.qos_profiles))
+            # reliable whatever the recording offered: a reliable publisher reaches
+            # reliable and best-effort subscribers alike, so the nodes under test get the
+            # messages with the QoS they take now
+            qos.reliability = ReliabilityPolicy.RELIABLE
+            self._publishers[topic.name] = node.create_publisher(message_class, topic.name, qos)
         self._lock = threading.Condition()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
