@@ -29,6 +29,7 @@ NODES = {
     'weld': 'weld_bringup.cli:main',
     'sim_cell': 'weld_sim.sim_cell_node:main',
     'rsi_bridge': 'weld_rsi_bridge.rsi_bridge_node:main',
+    'welder_io': 'weld_rsi_bridge.welder_io_node:main',
     'qr_localizer': 'weld_localization.qr_localizer_node:main',
     'touch_sensing': 'weld_localization.touch_sensing_node:main',
     'angle_compensation': 'weld_localization.angle_compensation_node:main',
