@@ -132,14 +132,7 @@ class WelderIoNode(Node):
             # off is never turned away: it is the safe state, whatever else runs
             reason = await self._switch_off()
             return self._answer(response, not reason, reason or 'arc off')
-        if self._busy:
-            return self._answer(response, False, 'refused: another welder request is in '
-                                'progress')
-        self._busy = True
-        try:
-            return await self._set_arc(request, response)
-        finally:
-            self._busy = False
+        return await self._one_at_a_time(self._set_arc, request, response)
 
     async def _set_arc(self, request: SetArc.Request, response: SetArc.Response):
         if not request.wire_feed_speed > 0.0:
@@ -170,12 +163,16 @@ class WelderIoNode(Node):
 
     async def _on_touch_sensing(self, request: SetBool.Request,
                                 response: SetBool.Response) -> SetBool.Response:
+        return await self._one_at_a_time(self._touch_sensing, request, response)
+
+    async def _one_at_a_time(self, handler, request, response):
+        """Run a request's handler unless another one runs (they switch the same outputs)."""
         if self._busy:
             return self._answer(response, False, 'refused: another welder request is in '
                                 'progress')
         self._busy = True
         try:
-            return await self._touch_sensing(request, response)
+            return await handler(request, response)
         finally:
             self._busy = False
 
