@@ -103,7 +103,6 @@ class _ChildLink:
         self._window_ms = self.state_every * server.controller.cycle_ms
         self._last_window: int | None = None
         self._origin_ipoc = 0          # the windows count from the latest path's first cycle
-        self._events_seen = 0
         self._welder_io = server.controller.welder_io
 
     def _poll(self) -> None:
